@@ -1,0 +1,85 @@
+"""`gvpwm data collect|tasks|info`: datasets for the world model and the fixed evaluation task sets."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+HELP = "collect datasets (collect), make the fixed evaluation task sets (tasks), describe a dataset (info)"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="action", metavar="<action>", required=True)
+
+    c = sub.add_parser("collect", help="roll out the scripted expert and exploration policies into a dataset")
+    c.add_argument("--env", choices=("pusht", "wall"), required=True)
+    c.add_argument("--episodes", type=int, required=True, help="number of episodes")
+    c.add_argument("--out", type=Path, required=True, help="dataset folder (resumable: finished shards are kept)")
+    c.add_argument("--split", choices=("train", "val", "test"), default="train", help="seed range (default train)")
+    c.add_argument("--steps", type=int, default=0, help="env steps per episode (0: 400 Push-T, 120 Wall)")
+    c.add_argument("--expert-fraction", type=float, default=0.5, help="share of expert episodes (default 0.5)")
+    c.add_argument("--resolution", type=int, default=64, help="observation side in pixels (default 64)")
+    c.add_argument("--shard-size", type=int, default=50, help="episodes per shard file (default 50)")
+    c.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+
+    t = sub.add_parser("tasks", help="make a fixed task set of held-out expert segments")
+    t.add_argument("--env", choices=("pusht", "wall"), required=True)
+    t.add_argument("--horizon", type=int, required=True, help="T, in model steps")
+    t.add_argument("--n", type=int, default=50, help="number of tasks (default 50)")
+    t.add_argument("--split", choices=("test",), default="test", help="task sets come from the test split only")
+    t.add_argument("--frameskip", type=int, default=5, help="env steps per model step (default 5)")
+    t.add_argument("--out", type=Path, default=None, help="folder (default: the shipped gvpwm_ros/tasksets)")
+
+    i = sub.add_parser("info", help="print a dataset's or task set's summary")
+    i.add_argument("path", type=Path, help="dataset folder or task-set .npz")
+
+
+def main(args: argparse.Namespace) -> int:
+    if args.action == "collect":
+        from gvpwm_ros.data.collect import CollectConfig, collect
+
+        cfg = CollectConfig(env=args.env, split=args.split, episodes=args.episodes, steps=args.steps,
+                            expert_fraction=args.expert_fraction, resolution=args.resolution,
+                            shard_size=args.shard_size, workers=args.workers)
+        meta = collect(cfg, args.out)
+        _print_summary(meta)
+        return 0
+    if args.action == "tasks":
+        from gvpwm_ros.data.tasks import TASKSET_DIR, make_taskset, save_taskset, taskset_path
+
+        if args.n < 1 or args.horizon < 1:
+            raise ValueError("--n and --horizon must be positive")
+        tasks = make_taskset(args.env, args.horizon, args.n, args.frameskip)
+        path = taskset_path(args.env, args.horizon, args.out or TASKSET_DIR)
+        meta = save_taskset(tasks, path)
+        print(f"wrote {path} ({path.stat().st_size / 1e3:.0f} kB)")
+        print(json.dumps(meta["difficulty"], indent=1))
+        return 0
+    return _info(args.path)
+
+
+def _print_summary(meta: dict) -> None:
+    keys = ("env", "resolution", "episodes", "size_bytes", "collection")
+    print(json.dumps({k: meta[k] for k in keys if k in meta}, indent=1))
+
+
+def _info(path: Path) -> int:
+    if path.suffix == ".npz":
+        import numpy as np
+
+        if not path.exists():
+            raise FileNotFoundError(f"{path} not found")
+        with np.load(path) as z:
+            if "meta" not in z.files:
+                raise ValueError(f"{path} is not a task set")
+            print(json.dumps(json.loads(str(z["meta"])), indent=1))
+        return 0
+    meta_path = path / "meta.json"
+    if not meta_path.exists():
+        raise FileNotFoundError(f"{meta_path} not found: not a dataset folder")
+    meta = json.loads(meta_path.read_text())
+    _print_summary(meta)
+    if "stats" in meta:
+        print(json.dumps(meta["stats"], indent=1))
+    return 0

@@ -1,0 +1,103 @@
+"""The on-disk dataset format and its loader, which cuts frame-skip windows for the world model.
+
+A dataset is a folder:
+
+    meta.json          format "gvpwm-dataset" version 1: env, env_config, resolution, the collect settings, the
+                       shard list, and `stats` (action mean/std/min/max/p01/p99, proprio mean/std, over the folder)
+    shard-00000.npz    a block of whole episodes, concatenated along the first axis (uncompressed npz):
+        obs      uint8   (F, R, R, 3)  RGB frames, one per env step (an episode of L actions has L + 1 frames)
+        proprio  float32 (F, P)        Push-T: agent x, y, vx, vy; Wall: dot x, y
+        state    float64 (F, S)        the simulator's full state (Push-T 7-D, Wall 2-D), for evaluation only
+        action   float32 (F, 2)        raw env action taken at that frame; NaN on each episode's last frame
+        lengths  int64   (E,)          frames per episode
+        seeds    int64   (E,)          episode seeds (split base + index: see collect.SPLIT_SEED_BASE)
+        kinds    str     (E,)          expert | explore (Push-T) | random (Wall)
+        layouts  float64 (E, 2 or 0)   Wall: wall_x, door_y per episode
+
+A world-model window of n frames at frame skip k starts at frame t and holds frames t, t+k, ..., t+(n-1)k and the
+n-1 action chunks between them, each the k raw actions a[t+ik : t+(i+1)k] concatenated (2k-D).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+FORMAT = "gvpwm-dataset"
+FORMAT_VERSION = 1
+
+
+def shard_name(index: int) -> str:
+    return f"shard-{index:05d}.npz"
+
+
+@dataclass
+class Dataset:
+    """A whole dataset in memory (frames are uint8: 12 KB each at 64 x 64)."""
+
+    meta: dict
+    obs: np.ndarray
+    proprio: np.ndarray
+    state: np.ndarray
+    action: np.ndarray
+    episode_start: np.ndarray  # (E,) first frame of each episode
+    episode_length: np.ndarray  # (E,) frames per episode
+    seeds: np.ndarray
+    kinds: np.ndarray
+    layouts: np.ndarray
+
+    @property
+    def stats(self) -> dict:
+        return self.meta["stats"]
+
+    def select(self, kinds: tuple[str, ...]) -> "Dataset":
+        """The episodes of the given kinds only."""
+        keep = np.isin(self.kinds, kinds)
+        frames = np.concatenate([np.arange(s, s + n) for s, n in zip(self.episode_start[keep], self.episode_length[keep])])
+        lengths = self.episode_length[keep]
+        return Dataset(self.meta, self.obs[frames], self.proprio[frames], self.state[frames], self.action[frames],
+                       np.concatenate([[0], np.cumsum(lengths)[:-1]]), lengths, self.seeds[keep], self.kinds[keep],
+                       self.layouts[keep])
+
+    def window_starts(self, num_frames: int, frameskip: int = 5, stride: int = 1) -> np.ndarray:
+        """First frames of every window of `num_frames` frames at `frameskip` that fits inside one episode."""
+        span = (num_frames - 1) * frameskip  # env steps from the first to the last frame of the window
+        starts = [s + np.arange(0, n - span, stride) for s, n in zip(self.episode_start, self.episode_length) if n > span]
+        return np.concatenate(starts) if starts else np.zeros(0, dtype=np.int64)
+
+    def windows(self, starts: np.ndarray, num_frames: int, frameskip: int = 5) -> dict[str, np.ndarray]:
+        """Batch of windows: obs (B, n, R, R, 3) uint8, proprio (B, n, P), state (B, n, S), action (B, n-1, 2k) raw."""
+        starts = np.asarray(starts)
+        frames = starts[:, None] + frameskip * np.arange(num_frames)[None]  # (B, n)
+        steps = starts[:, None] + np.arange((num_frames - 1) * frameskip)[None]  # (B, (n-1)k)
+        action = self.action[steps].reshape(len(starts), num_frames - 1, frameskip * self.action.shape[1])
+        return {"obs": self.obs[frames], "proprio": self.proprio[frames], "state": self.state[frames],
+                "action": action}
+
+
+def load_dataset(path: str | Path, with_stats: bool = True) -> Dataset:
+    """Load a dataset folder written by `gvpwm data collect`, checking its format."""
+    path = Path(path)
+    meta_path = path / "meta.json"
+    if not meta_path.exists():
+        raise FileNotFoundError(f"{meta_path} not found: is {path} a dataset made by `gvpwm data collect`?")
+    meta = json.loads(meta_path.read_text())
+    if meta.get("format") != FORMAT or meta.get("version") != FORMAT_VERSION:
+        raise ValueError(f"{meta_path}: not a {FORMAT} v{FORMAT_VERSION} dataset")
+    if with_stats and "stats" not in meta:
+        raise ValueError(f"{meta_path} has no stats: the collection did not finish; run the same collect again")
+    parts = []
+    for name in meta["shards"]:
+        shard = path / name
+        if not shard.exists():
+            raise FileNotFoundError(f"{shard} missing: the collection did not finish; run the same collect again")
+        with np.load(shard) as z:
+            parts.append({k: z[k] for k in z.files})
+    cat = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    lengths = cat["lengths"]
+    return Dataset(meta, cat["obs"], cat["proprio"], cat["state"], cat["action"],
+                   np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64), lengths, cat["seeds"],
+                   cat["kinds"], cat["layouts"])
