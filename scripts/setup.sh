@@ -78,7 +78,7 @@ MSG_FILES=("$MSG_SRC/CMakeLists.txt" "$MSG_SRC/package.xml")
 MSG_FILES+=("$MSG_SRC"/msg/*.msg)
 MSG_HASH="$(printf '%s %s\n' "$(hash_files "${MSG_FILES[@]}")" "$DEPS_HASH" | sha256sum | cut -d' ' -f1)"
 if ! up_to_date msgs "$MSG_HASH"; then
-    log "building msg_defs/ (gvpwm_msgs) into the venv (about 15 s)"
+    log "building msg_defs/ (gvpwm_msgs) into the venv (about 20 s)"
     rm -rf "$MSG_BUILD"    # a stale cache may name another venv
     mkdir -p "$MSG_BUILD"
     AMENT_PREFIX_PATH="$VENV" cmake -S "$MSG_SRC" -B "$MSG_BUILD" \
