@@ -19,11 +19,11 @@ import importlib
 import sys
 from types import ModuleType
 
-VERBS = ("data",)
+VERBS = ("data", "train-idm")
 
 
 def _load(verb: str) -> ModuleType:
-    return importlib.import_module(f"{__name__}.{verb}")
+    return importlib.import_module(f"{__name__}.{verb.replace('-', '_')}")  # train-idm -> train_idm
 
 
 def build_parser(verbs: tuple[str, ...] = VERBS) -> argparse.ArgumentParser:
