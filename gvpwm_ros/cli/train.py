@@ -1,0 +1,39 @@
+"""`gvpwm train`: train the world model (keypoint autoencoder, then the predictor on frozen latents)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+HELP = "train a world model: stage 1 keypoint autoencoder (then frozen), stage 2 history-3 predictor"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--env", choices=("pusht", "wall"), required=True)
+    parser.add_argument("--data", required=True, help="training dataset folder (train split)")
+    parser.add_argument("--val", required=True, help="validation dataset folder (val split)")
+    parser.add_argument("--out", required=True, help="run folder: model.pt, log.jsonl, plots (resumes if present)")
+    parser.add_argument("--ae-minutes", type=float, default=30.0, help="stage 1 wall-clock budget (default 30)")
+    parser.add_argument("--predictor-minutes", type=float, default=40.0, help="stage 2 budget (default 40)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
+    parser.add_argument("--model", default="{}", help='WorldModelConfig overrides as JSON, e.g. \'{"keypoints": 16}\'')
+    parser.add_argument("--no-bf16", action="store_true", help="train in float32 (bf16 autocast is the default)")
+
+
+def main(args: argparse.Namespace) -> int:
+    from gvpwm_ros.world_model.plots import plot_run
+    from gvpwm_ros.world_model.train import TrainConfig, train
+
+    try:
+        overrides = json.loads(args.model)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"--model must be a JSON object: {exc}") from exc
+    cfg = TrainConfig(env=args.env, data=args.data, val=args.val, out=args.out, seed=args.seed,
+                      ae_minutes=args.ae_minutes, predictor_minutes=args.predictor_minutes, threads=args.threads,
+                      bf16=not args.no_bf16, model=overrides)
+    ckpt = train(cfg)
+    for path in plot_run(args.out, args.val):
+        print(f"wrote {path}")
+    print(f"checkpoint: {ckpt}")
+    return 0

@@ -1,0 +1,252 @@
+"""Training of the world model in two stages, as the paper requires a frozen encoder:
+
+1. the keypoint autoencoder on single frames (E_phi and a decoder for pictures);
+2. E_phi frozen: every frame is encoded once, then f_psi learns multi-step rollouts on those latents.
+
+Seeded, resumable from its checkpoint, JSONL logs, periodic checkpoints, tqdm progress, PNG plots at the end.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from gvpwm_ros.data.dataset import Dataset, load_dataset
+from gvpwm_ros.world_model.config import WorldModelConfig
+from gvpwm_ros.world_model.keypoints import reconstruction_loss, to_float_images
+from gvpwm_ros.world_model.model import WorldModel, load_checkpoint, save_checkpoint
+
+
+@dataclass
+class TrainConfig:
+    """`gvpwm train` settings."""
+
+    env: str = "pusht"
+    data: str = "data/pusht_train"
+    """Training dataset folder (train split)."""
+    val: str = "data/pusht_val"
+    """Validation dataset folder (val split): model selection only."""
+    out: str = "runs/pusht"
+    """Run folder: checkpoints, log.jsonl, plots."""
+    seed: int = 0
+    ae_minutes: float = 30.0
+    """Wall-clock budget of stage 1 (autoencoder)."""
+    predictor_minutes: float = 40.0
+    """Wall-clock budget of stage 2 (predictor)."""
+    ae_batch: int = 128
+    ae_lr: float = 1e-3
+    predictor_batch: int = 256
+    predictor_lr: float = 5e-4
+    rollout: int = 10
+    """Autoregressive steps in the predictor's training windows."""
+    rollout_discount: float = 0.95
+    """Weight of rollout step k is discount^k."""
+    proprio_loss_weight: float = 0.2
+    """Weight of the proprio part of the latent in the predictor loss (keypoints weigh 1)."""
+    weight_decay: float = 0.01
+    bf16: bool = True
+    """bf16 autocast for the convolutions (about 2x faster on these CPUs)."""
+    threads: int = 2
+    checkpoint_every_s: float = 300.0
+    model: dict = field(default_factory=dict)
+    """WorldModelConfig overrides (e.g. {"keypoints": 16})."""
+
+
+class Logger:
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    def __call__(self, **record) -> None:
+        with self.path.open("a") as f:
+            f.write(json.dumps(record) + "\n")
+
+
+def _cosine(step: int, total: int, lr: float, warmup: int = 200) -> float:
+    if step < warmup:
+        return lr * (step + 1) / warmup
+    return lr * 0.5 * (1 + math.cos(math.pi * min(1.0, (step - warmup) / max(1, total - warmup))))
+
+
+def train_autoencoder(model: WorldModel, data: Dataset, cfg: TrainConfig, log: Logger, ckpt: Path,
+                      state: dict) -> None:
+    """Stage 1: reconstruct random frames through the keypoint bottleneck, under a wall-clock budget."""
+    rng = np.random.default_rng(cfg.seed)
+    params = list(model.encoder.parameters()) + list(model.decoder.parameters())
+    opt = torch.optim.AdamW(params, lr=cfg.ae_lr, weight_decay=1e-4)
+    if "ae_opt" in state:
+        opt.load_state_dict(state["ae_opt"])
+    budget = cfg.ae_minutes * 60
+    spent = state.get("ae_seconds", 0.0)
+    step = state.get("ae_step", 0)
+    est_total = state.get("ae_total_estimate", 20_000)
+    bar = tqdm(total=int(budget), initial=int(spent), desc="stage 1 autoencoder", unit="s")
+    last_ckpt = time.time()
+    while spent < budget:
+        t0 = time.time()
+        idx = np.sort(rng.integers(0, len(data.obs), cfg.ae_batch))
+        images = to_float_images(torch.from_numpy(data.obs[idx]))
+        for g in opt.param_groups:
+            g["lr"] = _cosine(step, est_total, cfg.ae_lr)
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
+            decoded = model.decoder(model.encoder(images))
+        loss = reconstruction_loss(decoded.float(), images)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(params, 1.0)
+        opt.step()
+        step += 1
+        dt = time.time() - t0
+        spent += dt
+        bar.update(int(spent) - bar.n)
+        if step == 50:  # from the measured speed, how many steps the budget allows (sets the cosine schedule)
+            est_total = int(budget / (spent / 50))
+        if step % 50 == 0 or spent >= budget:
+            log(stage="ae", step=step, seconds=round(spent, 1), loss=float(loss), lr=opt.param_groups[0]["lr"])
+            bar.set_postfix(loss=f"{float(loss):.5f}")
+        if time.time() - last_ckpt > cfg.checkpoint_every_s:
+            state.update(ae_step=step, ae_seconds=spent, ae_total_estimate=est_total, ae_opt=opt.state_dict())
+            save_checkpoint(model, ckpt, {"train": state_for_meta(state, cfg)})
+            torch.save({k: v for k, v in state.items()}, ckpt.with_suffix(".state"))
+            last_ckpt = time.time()
+    bar.close()
+    state.update(ae_step=step, ae_seconds=spent, ae_total_estimate=est_total, ae_done=True)
+    state.pop("ae_opt", None)
+
+
+@torch.no_grad()
+def encode_frames(model: WorldModel, obs: np.ndarray, batch: int = 1024, desc: str = "encode") -> np.ndarray:
+    """Frozen E_phi over every frame: (F, R, R, 3) uint8 -> (F, 2K) float32."""
+    out = np.zeros((len(obs), model.visual_dim), dtype=np.float32)
+    for i in tqdm(range(0, len(obs), batch), desc=desc, unit="batch", leave=False):
+        out[i: i + batch] = model.encode_visual(torch.from_numpy(obs[i: i + batch])).numpy()
+    return out
+
+
+def latent_table(model: WorldModel, data: Dataset, desc: str) -> np.ndarray:
+    """(F, D) full latents of every frame: frozen keypoints + normalised proprio."""
+    visual = encode_frames(model, data.obs, desc=desc)
+    proprio = model.encode_proprio(torch.from_numpy(data.proprio)).numpy()
+    return np.concatenate([visual, proprio], axis=1)
+
+
+def rollout_loss(model: WorldModel, z: torch.Tensor, a: torch.Tensor, cfg: TrainConfig) -> tuple[torch.Tensor, dict]:
+    """Teacher-forced H-frame history, then `rollout` autoregressive predictions, discounted MSE per step."""
+    h = model.history
+    pred = model.rollout(z[:, :h], a[:, : h - 1], a[:, h - 1:])  # (B, R, D)
+    target = z[:, h:]
+    v = model.visual_dim
+    err_v = ((pred[..., :v] - target[..., :v]) ** 2).mean(-1)  # (B, R)
+    err_p = ((pred[..., v:] - target[..., v:]) ** 2).mean(-1)
+    w = cfg.rollout_discount ** torch.arange(pred.shape[1], dtype=pred.dtype)
+    per_step = (err_v + cfg.proprio_loss_weight * err_p).mean(0)
+    loss = (per_step * w).sum() / w.sum()
+    err_v = err_v.detach()
+    return loss, {"mse_1": float(err_v[:, 0].mean()), "mse_5": float(err_v[:, min(4, pred.shape[1] - 1)].mean())}
+
+
+def train_predictor(model: WorldModel, train: Dataset, val: Dataset, cfg: TrainConfig, log: Logger, ckpt: Path,
+                    state: dict) -> None:
+    """Stage 2: f_psi on frozen latents, best validation checkpoint kept."""
+    torch.manual_seed(cfg.seed + 1)
+    rng = np.random.default_rng(cfg.seed + 1)
+    z_train = torch.from_numpy(latent_table(model, train, "encode train"))
+    z_val = torch.from_numpy(latent_table(model, val, "encode val"))
+    n = model.history + cfg.rollout
+    k = model.frameskip
+    starts = train.window_starts(n, k)
+    val_starts = val.window_starts(n, k)[:: 7][:4096]
+
+    def batch(data: Dataset, z_all: torch.Tensor, idx: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        frames = idx[:, None] + k * np.arange(n)[None]
+        steps = idx[:, None] + np.arange((n - 1) * k)[None]
+        raw = torch.from_numpy(data.action[steps].reshape(len(idx), n - 1, k, -1))
+        return z_all[frames], model.normalize_actions(raw)
+
+    zv, av = batch(val, z_val, val_starts)
+    model.predictor.train()
+    model.predictor.requires_grad_(True)
+    opt = torch.optim.AdamW(model.predictor.parameters(), lr=cfg.predictor_lr, weight_decay=cfg.weight_decay)
+    budget = cfg.predictor_minutes * 60
+    spent, step, est_total = 0.0, 0, 50_000
+    best = float("inf")
+    bar = tqdm(total=int(budget), desc="stage 2 predictor", unit="s")
+    while spent < budget:
+        t0 = time.time()
+        z, a = batch(train, z_train, starts[rng.integers(0, len(starts), cfg.predictor_batch)])
+        for g in opt.param_groups:
+            g["lr"] = _cosine(step, est_total, cfg.predictor_lr)
+        loss, _ = rollout_loss(model, z, a, cfg)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.predictor.parameters(), 1.0)
+        opt.step()
+        step += 1
+        spent += time.time() - t0
+        bar.update(int(spent) - bar.n)
+        if step == 100:
+            est_total = int(budget / (spent / 100))
+        if step % 500 == 0 or spent >= budget:
+            model.predictor.eval()
+            with torch.no_grad():
+                vloss, vm = rollout_loss(model, zv, av, cfg)
+            model.predictor.train()
+            log(stage="predictor", step=step, seconds=round(spent, 1), loss=float(loss), val_loss=float(vloss), **vm)
+            bar.set_postfix(loss=f"{float(loss):.5f}", val=f"{float(vloss):.5f}")
+            if float(vloss) < best:
+                best = float(vloss)
+                state.update(predictor_step=step, predictor_seconds=spent, best_val=best)
+                save_checkpoint(model, ckpt, {"train": state_for_meta(state, cfg)})
+    bar.close()
+    model.predictor.eval()
+
+
+def state_for_meta(state: dict, cfg: TrainConfig) -> dict:
+    return {"config": asdict(cfg), **{k: v for k, v in state.items() if not k.endswith("_opt")}}
+
+
+def train(cfg: TrainConfig) -> Path:
+    """Both stages; resumes stage 1 from `out/model.pt` + `model.state`, and skips it once done."""
+    torch.manual_seed(cfg.seed)
+    torch.set_num_threads(cfg.threads)
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    log = Logger(out / "log.jsonl")
+    ckpt = out / "model.pt"
+    train_data = load_dataset(cfg.data)
+    val_data = load_dataset(cfg.val)
+    if train_data.meta["env"] != cfg.env:
+        raise ValueError(f"{cfg.data} holds {train_data.meta['env']} data, not {cfg.env}")
+    state_path = ckpt.with_suffix(".state")
+    if ckpt.exists() and state_path.exists():
+        model, _ = load_checkpoint(ckpt)
+        model.requires_grad_(True)
+        state = torch.load(state_path, weights_only=True)
+    else:
+        stats = train_data.stats
+        mcfg = WorldModelConfig(env=cfg.env, resolution=train_data.meta["resolution"],
+                                proprio_dim=train_data.proprio.shape[1],
+                                action_stats={k: v for k, v in stats.items() if k.startswith("action")},
+                                proprio_stats={k: v for k, v in stats.items() if k.startswith("proprio")},
+                                **cfg.model)
+        model = WorldModel(mcfg)
+        state = {"started": time.strftime("%Y-%m-%d %H:%M:%S")}
+    model.train()
+    if not state.get("ae_done"):
+        train_autoencoder(model, train_data, cfg, log, ckpt, state)
+        save_checkpoint(model, ckpt, {"train": state_for_meta(state, cfg)})
+        torch.save(state, state_path)
+    model.encoder.eval()
+    model.encoder.requires_grad_(False)  # frozen from here on
+    model.decoder.requires_grad_(False)
+    if not state.get("predictor_done"):
+        train_predictor(model, train_data, val_data, cfg, log, ckpt, state)
+        state["predictor_done"] = True
+        torch.save(state, state_path)
+    return ckpt
