@@ -1,0 +1,206 @@
+"""Planner configurations: GVP-WM (the paper's names and Push-T defaults), its ablations, and the CEM / GD baselines.
+
+GVPWMConfig follows the paper's Appendix C ("Configuration") and the switches of Appendix B (ablations);
+CEMConfig and GDConfig follow DINO-WM's planners (../shared/notes/reference-setups.md). Every field is validated
+in __post_init__, which raises ValueError naming the bad value.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+ACTION_PARAMS = ("tanh", "clip")
+ALIGNMENTS = ("cosine", "mse")
+GD_OPTIMIZERS = ("adam", "sgd")
+
+
+def _check_positive(cfg: object, *names: str) -> None:
+    for name in names:
+        if not getattr(cfg, name) > 0:
+            raise ValueError(f"{type(cfg).__name__}.{name} must be > 0, got {getattr(cfg, name)!r}")
+
+
+def _check_non_negative(cfg: object, *names: str) -> None:
+    for name in names:
+        if not getattr(cfg, name) >= 0:
+            raise ValueError(f"{type(cfg).__name__}.{name} must be >= 0, got {getattr(cfg, name)!r}")
+
+
+def _check_choice(cfg: object, name: str, choices: tuple[str, ...]) -> None:
+    if getattr(cfg, name) not in choices:
+        raise ValueError(f"{type(cfg).__name__}.{name} must be one of {choices}, got {getattr(cfg, name)!r}")
+
+
+@dataclass
+class GVPWMConfig:
+    """Video-guided latent collocation solved by the augmented Lagrangian method (Alg. 1); Push-T T=25 defaults."""
+
+    # Cost weights (Eq. cons_prob).
+    lambda_v: float = 1.0
+    """lambda_v: weight of the video alignment loss L_vid summed over tau = t+1 .. T-1."""
+    lambda_g: float = 10.0
+    """lambda_g: weight of the terminal goal loss L_goal = MSE(z_T, z_g) on the visual part."""
+    lambda_r: float = 0.05
+    """lambda_r: weight of the action regulariser sum_t ||a_t||^2 (normalised actions)."""
+
+    # Augmented Lagrangian (Eq. auglag) and its primal solver.
+    I_alm: int = 25
+    """I_ALM: inner (primal, Adam) iterations per outer (dual) step."""
+    O_alm: int = 25
+    """O_ALM: outer iterations; each ends with lambda += rho * c and rho = min(gamma * rho, rho_max)."""
+    rho_0: float = 1.0
+    """rho_0: initial penalty on the dynamics violations, reset at every MPC step with lambda = 0."""
+    gamma: float = 1.9
+    """gamma: geometric penalty growth per outer iteration (> 1)."""
+    rho_max: float = 1e4
+    """rho_max: penalty cap (not given in the paper). rho_0 = 1 and gamma = 1.9 reach it after 15 of the 25 outer
+    steps, so the last 10 rely on the multipliers (the point of ALM) rather than on an ever stiffer penalty. Higher
+    caps do not help with a fixed-step Adam: its steady-state jitter on Z, times rho, drowns the goal gradient (on the
+    toy models in tests/, rho_max 1e5 tripled the terminal error of 1e4)."""
+    lr: float = 0.03
+    """eta: Adam learning rate on (Z, A). The paper tuned eta in {0.01, 0.05, 0.1, 0.5, 1.0} and does not report the
+    pick. With rho_max = 1e4, 0.03 gave the smallest open-loop terminal error on the test toys (latents and
+    actions of order 1, like the keypoint latents in [-1, 1]): 0.1 left errors 10-50x larger (Adam's jitter times
+    rho), 0.01 was still moving after 625 steps. Re-tune with the trained world model."""
+    adam_betas: tuple[float, float] = (0.9, 0.999)
+    """Adam's (beta1, beta2), the PyTorch defaults."""
+
+    # Execution (Sec. 3.4).
+    K: int = 1
+    """K: model steps executed per MPC step (receding horizon)."""
+    refine: bool = True
+    """Sampling refinement: pick the best of C perturbations of A* by open-loop terminal goal cost (A* included)."""
+    C: int = 500
+    """C: refinement candidates (A* itself is candidate 0, so C - 1 are sampled)."""
+    sigma2: float = 0.3
+    """sigma^2: variance of the refinement noise N(A*, sigma^2 I), in normalised action units."""
+
+    # Ablation switches (Appendix B).
+    video_init: bool = True
+    """Initialise Z's visual part from the video latents; off: a static prior at the current latent plus noise
+    ("random latent state initialization")."""
+    random_init_std: float = 0.1
+    """Std of the Gaussian noise added to the static prior when video_init is off (0: deterministic copy)."""
+    video_loss: bool = True
+    """Include lambda_v * L_vid in the objective (off: lambda_v = 0)."""
+    collocation: bool = True
+    """Z is a decision variable; off: Z's visual part is fixed to the video latents and only the actions (and the
+    proprio part, which no video shows) are optimised ("No Collocation")."""
+    action_param: str = "tanh"
+    """Bounded actions: "tanh" (a = mid + half * tanh(u), smooth) or "clip" (projected gradient: clip after each
+    step, "Projected SGD")."""
+    mpc: bool = True
+    """Receding-horizon re-planning at every step; off: solve once at step 0, then execute the stored actions."""
+    alignment: str = "cosine"
+    """L_vid: "cosine" (||phi(z) - phi(z_vid)||^2 with phi(z) = z / ||z||: scale invariant) or "mse" (the mean
+    squared error over the visual entries)."""
+
+    seed: int = 0
+    """Seeds the refinement noise and the random initialisation; re-applied at every reset (deterministic tasks)."""
+
+    def __post_init__(self) -> None:
+        _check_non_negative(self, "lambda_v", "lambda_g", "lambda_r", "random_init_std")
+        _check_positive(self, "I_alm", "O_alm", "rho_0", "lr", "K", "C", "sigma2")
+        for name in ("I_alm", "O_alm", "K", "C"):
+            if not isinstance(getattr(self, name), int):
+                raise ValueError(f"GVPWMConfig.{name} must be an int, got {getattr(self, name)!r}")
+        if not self.gamma >= 1.0:
+            raise ValueError(f"GVPWMConfig.gamma must be >= 1 (a growing penalty), got {self.gamma!r}")
+        if not self.rho_max >= self.rho_0:
+            raise ValueError(f"GVPWMConfig.rho_max must be >= rho_0 = {self.rho_0}, got {self.rho_max!r}")
+        if len(self.adam_betas) != 2 or not all(0.0 <= b < 1.0 for b in self.adam_betas):
+            raise ValueError(f"GVPWMConfig.adam_betas must be two numbers in [0, 1), got {self.adam_betas!r}")
+        _check_choice(self, "action_param", ACTION_PARAMS)
+        _check_choice(self, "alignment", ALIGNMENTS)
+
+    @property
+    def uses_video(self) -> bool:
+        """Whether the planner needs a video plan (any of initialisation, loss or fixed waypoints uses it)."""
+        return self.video_init or (self.video_loss and self.lambda_v > 0) or not self.collocation
+
+
+ABLATIONS: dict[str, dict] = {
+    "no_video_guidance": {"video_init": False, "video_loss": False},
+    "no_video_init": {"video_init": False},
+    "no_video_loss": {"video_loss": False},
+    "no_collocation": {"collocation": False},
+    "projected_sgd": {"action_param": "clip"},
+    "open_loop": {"mpc": False},
+    "no_refinement": {"refine": False},
+    "mse_alignment": {"alignment": "mse"},
+}
+"""Appendix B's ablations (Table ablation) as overrides of a GVPWMConfig: `with_ablation(cfg, name)`."""
+
+
+def with_ablation(config: GVPWMConfig, name: str) -> GVPWMConfig:
+    """A copy of `config` with ablation `name` (a key of ABLATIONS) applied."""
+    if name not in ABLATIONS:
+        raise ValueError(f"unknown ablation {name!r}: expected one of {', '.join(ABLATIONS)}")
+    return dataclasses.replace(config, **ABLATIONS[name])
+
+
+def paper_config(env: str, horizon: int) -> GVPWMConfig:
+    """The paper's configuration for a setting (Appendix C): Push-T T=25 defaults; Push-T T >= 50: lambda_r = 0.1;
+    Wall T <= 25: gamma = 1.5, longer Wall horizons as Push-T. Horizons between the paper's use the same rule."""
+    if env not in ("pusht", "wall"):
+        raise ValueError(f"env must be 'pusht' or 'wall', got {env!r}")
+    if not isinstance(horizon, int) or horizon < 1:
+        raise ValueError(f"horizon must be a positive int, got {horizon!r}")
+    if env == "pusht":
+        return GVPWMConfig(lambda_r=0.1) if horizon >= 50 else GVPWMConfig()
+    return GVPWMConfig(gamma=1.5) if horizon <= 25 else GVPWMConfig()
+
+
+@dataclass
+class CEMConfig:
+    """MPC-CEM on the world model, after DINO-WM: Gaussian over normalised action chunks, refit to the top-k."""
+
+    samples: int = 300
+    """Candidate action sequences per iteration (DINO-WM: 300)."""
+    topk: int = 30
+    """Elites the mean and std are refit to (DINO-WM: 30)."""
+    iterations: int = 30
+    """CEM iterations per MPC step (DINO-WM: 30 for Push-T, 10 for Wall)."""
+    horizon: int | None = 5
+    """Planning horizon in model steps, capped at the remaining T - t (DINO-WM: 5); None: always the remaining T - t."""
+    init_std: float = 1.0
+    """Initial std of the sampling Gaussian in normalised action units, reset at every MPC step (DINO-WM: 1)."""
+    K: int = 1
+    """Model steps executed per MPC step."""
+    seed: int = 0
+    """Seeds the sampling; re-applied at every reset."""
+
+    def __post_init__(self) -> None:
+        _check_positive(self, "samples", "topk", "iterations", "init_std", "K")
+        if not 2 <= self.topk <= self.samples:
+            raise ValueError(f"CEMConfig.topk must be in [2, samples = {self.samples}] (the std of one elite is "
+                             f"undefined), got {self.topk}")
+        if self.horizon is not None and not self.horizon >= 1:
+            raise ValueError(f"CEMConfig.horizon must be >= 1 or None, got {self.horizon!r}")
+
+
+@dataclass
+class GDConfig:
+    """MPC-GD: gradient descent on the action sequence through world-model rollouts (shooting), after DINO-WM."""
+
+    steps: int = 100
+    """Gradient steps per MPC step. DINO-WM used 1000; 100 keeps a T=25 episode affordable on 2 CPU cores (each step
+    back-propagates through a whole rollout) and, with Adam, is where the toy and Push-T losses flatten out."""
+    lr: float = 0.1
+    """Learning rate on the tanh pre-activations u. DINO-WM used lr 1 (plain gradient steps on unbounded normalised
+    actions); Adam's steps are about lr per coordinate whatever the gradient's scale, so 0.1 (a tenth of tanh's
+    linear range) is the comparable choice. With optimizer="sgd", DINO-WM's lr 1 is the reference."""
+    optimizer: str = "adam"
+    """"adam" (default: robust to the gradient's scale, which shrinks or explodes through long rollouts) or "sgd"
+    (plain gradient descent, as DINO-WM)."""
+    horizon: int | None = 5
+    """Planning horizon in model steps, capped at the remaining T - t (DINO-WM: 5); None: always the remaining T - t."""
+    K: int = 1
+    """Model steps executed per MPC step."""
+
+    def __post_init__(self) -> None:
+        _check_positive(self, "steps", "lr", "K")
+        _check_choice(self, "optimizer", GD_OPTIMIZERS)
+        if self.horizon is not None and not self.horizon >= 1:
+            raise ValueError(f"GDConfig.horizon must be >= 1 or None, got {self.horizon!r}")

@@ -1,0 +1,349 @@
+"""GVP-WM: the augmented Lagrangian's terms, the ALM updates, bounds, warm starts, and solves on toy linear models."""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+
+import numpy as np
+import pytest
+import torch
+
+from gvpwm_ros.planning import (ABLATIONS, GVPWMConfig, GVPWMPlanner, History, PlanningProblem,
+                                augmented_lagrangian_terms, dual_update, paper_config, with_ablation)
+from gvpwm_ros.planning.common import encode_history, rollout, squash
+from gvpwm_ros.planning.gvpwm import Subproblem, lagrangian_gradient, video_target
+from toy_models import HistoryMLPModel, ToySim, ToyWorldModel, frame, frames, pointmass, visual
+
+torch.set_num_threads(1)
+
+FAST = GVPWMConfig(I_alm=20, O_alm=12, C=64)  # converges on the toys in a fraction of the paper's 625 steps
+
+
+def straight_video(start, goal, T):
+    return frames([visual(np.asarray(start) + (np.asarray(goal) - np.asarray(start)) * i / T) for i in range(T + 1)])
+
+
+def run_episode(planner, model, z0, goal_xy, T, video=None):
+    planner.reset(PlanningProblem(goal_image=frame(visual(goal_xy)), horizon=T, video_plan=video))
+    sim, infos = ToySim(model, z0), []
+    for t in range(T):
+        result = planner.plan(sim.history(), t)
+        infos.append(result.info)
+        sim.step(result.actions)
+    return sim, infos
+
+
+# ------------------------------------------------------------------------------------------- the loss, by hand
+def tiny_problem():
+    """D = 3 (visual 2 + proprio 1), A = 2, H = 2, n = 2 decision steps; z_{t+1} = z_t + B a_t."""
+    model = ToyWorldModel(torch.tensor([[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]]), visual_dim=2, history=2)
+    sub = Subproblem(z_hist=torch.tensor([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]), a_hist=torch.tensor([[0.0, 0.0]]),
+                     video_target=video_target(torch.tensor([[3.0, 0.0]]), "cosine"), z_goal=torch.tensor([2.0, 3.0]))
+    Z = torch.tensor([[1.0, 1.0, 0.0], [2.0, 1.0, 0.5]])
+    actions = torch.tensor([[0.0, 1.0], [1.0, 0.5]])
+    lam = torch.tensor([[1.0, 2.0, 3.0], [0.5, -1.0, 2.0]])
+    return model, sub, Z, actions, lam
+
+
+def test_augmented_lagrangian_terms_match_hand_computed_values():
+    model, sub, Z, actions, lam = tiny_problem()
+    terms = augmented_lagrangian_terms(model, GVPWMConfig(), sub, Z, actions, lam, rho=4.0)
+    # c_t = z_{t+1} - (z_t + B a_t) = [1,1,0] - [1,1,0] = 0;  c_{t+1} = [2,1,.5] - ([1,1,0] + [1,.5,0]) = [0,-.5,.5]
+    torch.testing.assert_close(terms["c"], torch.tensor([[0.0, 0.0, 0.0], [0.0, -0.5, 0.5]]))
+    expected = {
+        "L_vid": 2 - 2 * np.cos(np.pi / 4),  # ||phi([1,1]) - phi([3,0])||^2 = 2 - 2 cos 45 deg
+        "L_goal": (0.0**2 + 2.0**2) / 2,  # MSE([2,1], [2,3])
+        "L_act": 0 + 1 + 1 + 0.25,
+        "dyn_multiplier": 0.5 * 0 + (-1) * (-0.5) + 2 * 0.5,
+        "dyn_penalty": 4.0 / 2 * (0.25 + 0.25),
+    }
+    expected.update(cost_video=1.0 * expected["L_vid"], cost_goal=10.0 * expected["L_goal"],
+                    cost_action=0.05 * expected["L_act"])
+    expected["cost_total"] = expected["cost_video"] + expected["cost_goal"] + expected["cost_action"]
+    expected["lagrangian"] = expected["cost_total"] + expected["dyn_multiplier"] + expected["dyn_penalty"]
+    for key, value in expected.items():
+        assert float(terms[key].detach()) == pytest.approx(value, rel=1e-6), key
+
+
+def test_mse_alignment_and_switched_off_video_loss():
+    model, sub, Z, actions, lam = tiny_problem()
+    sub = dataclasses.replace(sub, video_target=video_target(torch.tensor([[3.0, 0.0]]), "mse"))
+    terms = augmented_lagrangian_terms(model, GVPWMConfig(alignment="mse"), sub, Z, actions, lam, rho=4.0)
+    assert float(terms["L_vid"]) == pytest.approx(((1 - 3) ** 2 + (1 - 0) ** 2) / 2)
+    off = augmented_lagrangian_terms(model, GVPWMConfig(video_loss=False), sub, Z, actions, lam, rho=4.0)
+    assert float(off["cost_video"]) == 0.0
+
+
+def test_cosine_alignment_is_invariant_to_the_video_latents_scale():
+    model, sub, Z, actions, lam = tiny_problem()
+    z_vid = torch.tensor([[3.0, 0.5]])
+    for alignment, invariant in (("cosine", True), ("mse", False)):
+        cfg = GVPWMConfig(alignment=alignment)
+        costs = [float(augmented_lagrangian_terms(model, cfg, dataclasses.replace(
+            sub, video_target=video_target(scale * z_vid, alignment)), Z, actions, lam, 1.0)["L_vid"])
+            for scale in (1.0, 3.7, 0.2)]
+        assert (max(costs) - min(costs) < 1e-6) == invariant, (alignment, costs)
+
+
+def test_constraints_use_the_right_history_windows():
+    """The unfolded batch equals predict on hand-built windows of [real history | Z], one tau at a time."""
+    model = HistoryMLPModel(latent_dim=4, visual_dim=3, history=3)
+    g = torch.Generator().manual_seed(1)
+    n = 5
+    sub = Subproblem(torch.randn(3, 4, generator=g), torch.randn(2, 2, generator=g),
+                     torch.randn(n - 1, 3, generator=g), torch.randn(3, generator=g))
+    Z, actions = torch.randn(n, 4, generator=g), torch.randn(n, 2, generator=g)
+    calls = model.predict_calls
+    c = augmented_lagrangian_terms(model, GVPWMConfig(), sub, Z, actions, torch.zeros(n, 4), 1.0)["c"]
+    assert model.predict_calls == calls + 1  # one batched call for all n constraints
+    z_all, a_all = torch.cat([sub.z_hist, Z]), torch.cat([sub.a_hist, actions])
+    for k in range(n):  # tau = t + k: window z_{tau-2..tau}, a_{tau-2..tau}, target z_{tau+1} = Z[k]
+        expected = Z[k] - model.step(z_all[k : k + 3][None], a_all[k : k + 3][None])[0]
+        torch.testing.assert_close(c[k], expected)
+
+
+@pytest.mark.parametrize("cfg", [GVPWMConfig(), GVPWMConfig(alignment="mse"), GVPWMConfig(video_loss=False),
+                                 GVPWMConfig(lambda_v=3.0, lambda_g=0.5, lambda_r=0.2)])
+@pytest.mark.parametrize("n", [1, 4])
+def test_closed_form_gradient_matches_autograd(cfg, n):
+    """The solver's hot path (lagrangian_gradient) is the gradient of the reference augmented_lagrangian_terms."""
+    model = HistoryMLPModel(latent_dim=4, visual_dim=3, history=3)
+    g = torch.Generator().manual_seed(n)
+    z_vid = torch.randn(n - 1, 3, generator=g) * 2
+    sub = Subproblem(torch.randn(3, 4, generator=g), torch.randn(2, 2, generator=g),
+                     video_target(z_vid, cfg.alignment), torch.randn(3, generator=g))
+    x = torch.randn(n * 6, generator=g, dtype=torch.float32).requires_grad_(True)
+    lam, rho = torch.randn(n, 4, generator=g), 7.0
+    low, high = torch.tensor([-1.0, -2.0]), torch.tensor([0.5, 2.0])
+
+    def variables():
+        return x[: n * 4].view(n, 4), squash(x[n * 4 :].view(n, 2), low, high)
+
+    L = augmented_lagrangian_terms(model, cfg, sub, *variables(), lam, rho)["lagrangian"]
+    expected = torch.autograd.grad(L, x)[0]
+    got = lagrangian_gradient(model, cfg, sub, *variables(), lam, rho, x)
+    torch.testing.assert_close(got, expected, rtol=1e-5, atol=1e-5)
+
+
+def test_dual_and_penalty_updates():
+    lam, c = torch.tensor([1.0, -1.0]), torch.tensor([0.5, 2.0])
+    new_lam, rho = dual_update(lam, c, rho=2.0, gamma=1.9, rho_max=3.0)
+    torch.testing.assert_close(new_lam, torch.tensor([2.0, 3.0]))  # lambda + rho c with the old rho
+    assert rho == 3.0  # min(1.9 * 2, 3)
+    assert dual_update(lam, c, rho=1.0, gamma=1.9, rho_max=1e4)[1] == pytest.approx(1.9)
+
+
+def test_penalty_schedule_inside_a_solve():
+    model = pointmass()
+    cfg = dataclasses.replace(FAST, O_alm=3, I_alm=2, rho_0=1.0, gamma=2.0, rho_max=1e4, refine=False)
+    planner = GVPWMPlanner(model, cfg)
+    _, infos = run_episode(planner, model, [0, 0, 3], [1, 0], T=2, video=straight_video([0, 0], [1, 0], 2))
+    assert infos[0]["rho"] == 8.0 and infos[0]["iterations"] == 6
+    capped = GVPWMPlanner(model, dataclasses.replace(cfg, rho_max=5.0))
+    _, infos = run_episode(capped, model, [0, 0, 3], [1, 0], T=2, video=straight_video([0, 0], [1, 0], 2))
+    assert infos[0]["rho"] == 5.0
+
+
+# ------------------------------------------------------------------------------------------- bounds and history
+def test_tanh_map_is_affine_onto_the_bounds_with_zero_in_the_middle():
+    low, high = torch.tensor([-1.0, -2.0]), torch.tensor([3.0, 2.0])
+    torch.testing.assert_close(squash(torch.zeros(2), low, high), torch.tensor([1.0, 0.0]))
+    u = torch.randn(1000, 2) * 10
+    a = squash(u, low, high)
+    assert bool(((a >= low) & (a <= high)).all())
+    torch.testing.assert_close(a, (low + high) / 2 + (high - low) / 2 * torch.tanh(u))
+
+
+@pytest.mark.parametrize("action_param", ["tanh", "clip"])
+def test_executed_actions_stay_inside_asymmetric_bounds(action_param):
+    B = torch.tensor([[0.5, 0.0], [0.0, 0.5], [0.0, 0.0]])
+    model = ToyWorldModel(B, visual_dim=3, action_low=(-0.2, -1.0), action_high=(1.0, 0.3))
+    planner = GVPWMPlanner(model, dataclasses.replace(FAST, action_param=action_param))
+    # A goal far outside the reachable set pushes every action into its bound.
+    sim, infos = run_episode(planner, model, [0, 0, 3], [3.5, -3.5], T=3, video=straight_video([0, 0], [3.5, -3.5], 3))
+    chunks = model.normalize_actions(torch.as_tensor(np.stack(sim.actions)))
+    assert bool(((chunks >= model.action_low - 1e-6) & (chunks <= model.action_high + 1e-6)).all())
+    assert bool((planner.solution["actions"] >= model.action_low - 1e-6).all())
+
+
+def test_first_step_history_repeats_the_frame_with_zero_actions():
+    model = pointmass(proprio=True)
+    one = History(pixels=frame(visual([1, 2]))[None], proprio=np.array([[1.0, 2.0]]), actions=np.zeros((0, 1, 2)))
+    z_hist, a_hist = encode_history(model, one, "cpu", torch.float32)
+    assert z_hist.shape == (3, 5) and a_hist.shape == (2, 2)
+    torch.testing.assert_close(z_hist, torch.tensor([[1.0, 2.0, 3.0, 1.0, 2.0]]).expand(3, -1), atol=1e-3, rtol=0)
+    assert bool((a_hist == 0).all())
+    two = History(pixels=frames([visual([0, 0]), visual([1, 0])]), proprio=np.array([[0.0, 0], [1, 0]]),
+                  actions=np.array([[[1.0, -1.0]]]))
+    z_hist, a_hist = encode_history(model, two, "cpu", torch.float32)
+    torch.testing.assert_close(z_hist[:2, 0], torch.tensor([0.0, 0.0]), atol=1e-3, rtol=0)
+    torch.testing.assert_close(a_hist, torch.tensor([[0.0, 0.0], [0.5, -0.5]]))  # raw / action_scale 2
+
+
+# ------------------------------------------------------------------------------------------- warm start, solves
+def test_warm_start_is_the_solution_shifted_by_one_step():
+    model = pointmass(proprio=True)
+    planner = GVPWMPlanner(model, FAST)
+    T = 4
+    planner.reset(PlanningProblem(frame(visual([1.0, 1.0])), T, straight_video([0, 0], [1, 1], T)))
+    sim = ToySim(model, [0, 0, 3, 0, 0])
+    planner.plan(sim.history(), 0)
+    solution = planner.solution
+    assert solution["Z"].shape == (T, 5) and solution["actions"].shape == (T, 2)
+    Z1, A1 = planner.warm_start(1)
+    torch.testing.assert_close(Z1, solution["Z"][1:])
+    torch.testing.assert_close(A1, solution["actions"][1:])
+
+
+def test_initialisation_video_latents_and_static_proprio_prior():
+    model = pointmass(proprio=True)
+    planner = GVPWMPlanner(model, dataclasses.replace(FAST, O_alm=1, I_alm=1, lr=1e-6, refine=False))
+    T = 3
+    video = straight_video([0, 0], [1.5, 0], T)
+    planner.reset(PlanningProblem(frame(visual([1.5, 0])), T, video))
+    sim = ToySim(model, [0, 0, 3, -0.5, 0.25])
+    planner.plan(sim.history(), 0)
+    Z, actions = planner.solution["Z"], planner.solution["actions"]
+    torch.testing.assert_close(Z[:, :3], model.encode(torch.from_numpy(video[1:])), atol=1e-4, rtol=0)
+    torch.testing.assert_close(Z[:, 3:], torch.tensor([-0.5, 0.25]).expand(T, -1), atol=1e-4, rtol=0)
+    torch.testing.assert_close(actions, torch.zeros(T, 2), atol=1e-4, rtol=0)  # tanh(0): the middle of [-1, 1]
+
+
+def test_gvpwm_reaches_an_exactly_reachable_goal_with_small_violation():
+    model = pointmass(proprio=True)
+    planner = GVPWMPlanner(model, dataclasses.replace(FAST, lambda_r=0.0))
+    T, goal = 4, [1.2, -0.8]
+    sim, infos = run_episode(planner, model, [0, 0, 3, 0, 0], goal, T, video=straight_video([0, 0], goal, T))
+    np.testing.assert_allclose(sim.z[:2].numpy(), goal, atol=2e-2)
+    assert infos[0]["dynamics_violation"] < 2e-2  # mean ||c||, against steps of ~0.4 per model step
+    assert all(i["refine_goal_cost"] <= i["refine_goal_cost_astar"] for i in infos)
+    assert model.B.grad is None  # the planner differentiates w.r.t. (Z, A) only
+    for key in ("cost_total", "cost_video", "cost_goal", "cost_action", "dynamics_violation", "solve_time_s",
+                "iterations"):
+        assert np.isfinite(infos[0][key]), key
+
+
+def test_the_paper_configuration_solves_the_toy():
+    """The full 25 x 25 ALM schedule with rho up to rho_max stays stable."""
+    model = pointmass()
+    T, goal = 3, [1.0, 0.5]
+    planner = GVPWMPlanner(model, dataclasses.replace(paper_config("pusht", 25), C=64))
+    sim, infos = run_episode(planner, model, [0, 0, 3], goal, T, video=straight_video([0, 0], goal, T))
+    np.testing.assert_allclose(sim.z[:2].numpy(), goal, atol=2e-2)
+    assert infos[0]["iterations"] == 625 and infos[0]["dynamics_violation"] < 1e-2
+
+
+def test_video_guidance_shapes_the_path():
+    """An L-shaped feasible video (right, then up; steps of 0.35 need a = 0.7, inside the bounds) with a small
+    lambda_g: the plan follows the L; without video guidance the same problem gives the straight diagonal (least
+    action)."""
+    model = pointmass()
+    T, corner, goal = 8, np.array([1.4, 0.0]), np.array([1.4, 1.4])
+    path = [corner * i / 4 for i in range(5)] + [corner + (goal - corner) * i / 4 for i in range(1, 5)]
+    video = frames([visual(p) for p in path])
+    # lambda_v 10: position errors move phi([x, y, 3]) little; a small lambda_r makes the unguided optimum the diagonal.
+    cfg = dataclasses.replace(FAST, lambda_v=10.0, lambda_g=0.1, lambda_r=0.005, refine=False)
+    problem = PlanningProblem(frame(visual(goal)), T, video)
+    sim = ToySim(model, [0, 0, 3])
+    positions = {}
+    for name, c in (("video", cfg), ("none", with_ablation(cfg, "no_video_guidance"))):
+        planner = GVPWMPlanner(model, c)
+        planner.reset(problem)
+        planner.plan(sim.history(), 0)
+        with torch.no_grad():  # the plan's own rollout (dynamics hold at the solution)
+            z_hist, a_hist = encode_history(model, sim.history(), "cpu", torch.float32)
+            positions[name] = rollout(model, z_hist, a_hist, planner.solution["actions"][None])[0, :, :2].numpy()
+    # z_{1..T-1} are the video-guided frames (z_T answers to the weak goal term only)
+    np.testing.assert_allclose(positions["video"][:-1], np.array(path[1:-1]), atol=0.05)
+    assert np.abs(positions["none"][3] - corner).max() > 0.4  # the unguided plan cuts the corner
+
+
+def test_refinement_keeps_a_star_as_candidate_zero():
+    model = pointmass()
+    planner = GVPWMPlanner(model, dataclasses.replace(FAST, C=1))
+    _, infos = run_episode(planner, model, [0, 0, 3], [1, 1], T=2, video=straight_video([0, 0], [1, 1], 2))
+    assert all(i["refine_index"] == 0 and i["refine_goal_cost"] == i["refine_goal_cost_astar"] for i in infos)
+
+
+def test_runs_are_deterministic():
+    model = pointmass()
+    runs = [run_episode(GVPWMPlanner(model, FAST), model, [0, 0, 3], [1, 1], T=3,
+                        video=straight_video([0, 0], [1, 1], 3))[0].actions for _ in range(2)]
+    np.testing.assert_array_equal(np.stack(runs[0]), np.stack(runs[1]))
+
+
+# ------------------------------------------------------------------------------------------- ablations, config
+@pytest.mark.parametrize("name", sorted(ABLATIONS))
+def test_ablation_presets_are_valid_and_run(name):
+    cfg = with_ablation(dataclasses.replace(FAST, I_alm=5, O_alm=3, C=16), name)
+    model = pointmass(proprio=True)
+    video = None if name == "no_video_guidance" else straight_video([0, 0], [1, 1], 3)
+    planner = GVPWMPlanner(model, cfg)
+    calls = []
+    planner.reset(PlanningProblem(frame(visual([1, 1])), 3, video))
+    sim = ToySim(model, [0, 0, 3, 0, 0])
+    for t in range(3):
+        result = planner.plan(sim.history(), t)
+        assert result.actions.shape == (1, 2) and np.isfinite(result.actions).all()
+        calls.append(model.predict_calls)
+        sim.step(result.actions)
+        if name == "no_collocation":  # the visual waypoints stay the video's
+            torch.testing.assert_close(planner.solution["Z"][:, :3], model.encode(torch.from_numpy(video[t + 1:])),
+                                       atol=1e-4, rtol=0)
+    if name == "open_loop":  # one solve at step 0, then the stored actions
+        assert calls[0] == calls[1] == calls[2] and not result.info["replanned"]
+
+
+def test_execute_k_steps_per_solve():
+    model = pointmass()
+    planner = GVPWMPlanner(model, dataclasses.replace(FAST, K=2, I_alm=5, O_alm=2, C=8))
+    _, infos = run_episode(planner, model, [0, 0, 3], [1, 1], T=4, video=straight_video([0, 0], [1, 1], 4))
+    assert [i["replanned"] for i in infos] == [True, False, True, False]
+
+
+@pytest.mark.parametrize("field, value", [("lambda_v", -1.0), ("lambda_g", -0.1), ("I_alm", 0), ("O_alm", 2.5),
+                                          ("rho_0", 0.0), ("gamma", 0.5), ("rho_max", 0.5), ("lr", 0.0), ("K", 0),
+                                          ("C", 0), ("sigma2", -0.3), ("action_param", "sigmoid"),
+                                          ("alignment", "l1"), ("adam_betas", (0.9, 1.5))])
+def test_bad_config_values_raise_naming_the_field(field, value):
+    with pytest.raises(ValueError, match=field):
+        GVPWMConfig(**{field: value})
+
+
+def test_paper_config_per_setting():
+    assert paper_config("pusht", 25) == GVPWMConfig()
+    assert paper_config("pusht", 50).lambda_r == paper_config("pusht", 80).lambda_r == 0.1
+    assert paper_config("wall", 25).gamma == 1.5 and paper_config("wall", 50) == GVPWMConfig()
+    cfg = GVPWMConfig()
+    assert (cfg.lambda_v, cfg.lambda_g, cfg.lambda_r, cfg.I_alm, cfg.O_alm, cfg.rho_0, cfg.gamma, cfg.C, cfg.sigma2,
+            cfg.K) == (1.0, 10.0, 0.05, 25, 25, 1.0, 1.9, 500, 0.3, 1)
+    with pytest.raises(ValueError, match="ant"):
+        paper_config("ant", 25)
+    with pytest.raises(ValueError, match="no_such"):
+        with_ablation(cfg, "no_such")
+
+
+# ------------------------------------------------------------------------------------------- problem validation
+@pytest.mark.parametrize("video, message", [
+    (np.zeros((3, 8, 8, 3), np.uint8), "T \\+ 1 = 4"),  # T frames instead of T + 1
+    (np.zeros((0, 8, 8, 3), np.uint8), "empty"),
+    (np.full((4, 8, 8, 3), np.nan, np.float32), "NaN"),
+    (np.zeros((4, 8, 8, 3), np.float32), "uint8"),
+    (None, "video_plan"),
+])
+def test_bad_video_plans_raise(video, message):
+    planner = GVPWMPlanner(pointmass(), FAST)
+    with pytest.raises(ValueError, match=message):
+        planner.reset(PlanningProblem(frame(visual([1, 1])), 3, video))
+
+
+def test_plan_takes_only_a_history_and_a_step():
+    assert list(inspect.signature(GVPWMPlanner.plan).parameters) == ["self", "history", "step"]
+    assert list(inspect.signature(GVPWMPlanner.__init__).parameters) == ["self", "world_model", "config"]
+    planner = GVPWMPlanner(pointmass(), FAST)
+    planner.reset(PlanningProblem(frame(visual([1, 1])), 3, straight_video([0, 0], [1, 1], 3)))
+    with pytest.raises(TypeError, match="History"):
+        planner.plan(object(), 0)  # e.g. an env
+    with pytest.raises(ValueError, match="step"):
+        planner.plan(ToySim(pointmass(), [0, 0, 3]).history(), 3)
