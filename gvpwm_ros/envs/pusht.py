@@ -177,7 +177,7 @@ class PushTEnv(gym.Env):
             if goal.shape != (7,):
                 raise ValueError(f"goal must be a 7-D state or a 3-D block pose, got shape {goal.shape}")
             self.goal_state = goal
-        return self._observation(), self._info()
+        return self.observe(), self._info()
 
     def _sample_start(self) -> np.ndarray:
         rng = self.np_random
@@ -210,9 +210,10 @@ class PushTEnv(gym.Env):
                 before[5:7] = 0.0
                 self._apply_state(before)
         info = self._info(with_coverage=self.config.reward)
-        return self._observation(), info.get("coverage", 0.0), False, False, info
+        return self.observe(), info.get("coverage", 0.0), False, False, info
 
-    def _observation(self) -> dict:
+    def observe(self) -> dict:
+        """The current observation (as reset and step return it), without stepping."""
         a = self._agent
         proprio = np.array([a.position.x, a.position.y, a.velocity.x, a.velocity.y], dtype=np.float32)
         return {"pixels": self.render_at(self.config.resolution), "proprio": proprio}

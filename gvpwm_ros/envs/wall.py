@@ -127,7 +127,7 @@ class WallEnv(gym.Env):
         self.goal_state = np.asarray(goal, dtype=np.float64).copy()
         if self.goal_state.shape != (2,):
             raise ValueError(f"Wall goal must be (x, y), got {goal!r}")
-        return self._observation(), self._info()
+        return self.observe(), self._info()
 
     def step(self, action: np.ndarray):
         a = np.clip(check_action(action, 2), -1.0, 1.0)
@@ -141,9 +141,10 @@ class WallEnv(gym.Env):
                     p = q
         self._pos = p
         info = self._info()
-        return self._observation(), -info["position_error"], False, False, info
+        return self.observe(), -info["position_error"], False, False, info
 
-    def _observation(self) -> dict:
+    def observe(self) -> dict:
+        """The current observation (as reset and step return it), without stepping."""
         return {"pixels": self.render_at(self.config.resolution), "proprio": self._pos.astype(np.float32)}
 
     def _info(self) -> dict:

@@ -1,0 +1,1 @@
+"""Evaluation: run planners on the fixed task sets in the simulators and score the final states."""
