@@ -121,16 +121,26 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="5 of the 25 MPC steps per episode, extrapolated")
     parser.add_argument("--layers", type=int, default=3, help="residual blocks of the stand-in predictor")
     parser.add_argument("--hidden", type=int, default=512, help="width of the stand-in predictor")
+    parser.add_argument("--model", choices=("standin", "worldmodel"), default="standin",
+                        help="worldmodel: gvpwm_ros.world_model.WorldModel(WorldModelConfig(hidden, layers)), random")
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     parser.add_argument("--out", default="results/bench/planner_speed.json")
     args = parser.parse_args()
     steps = list(range(0, T, 5)) if args.quick else list(range(T))
-    model = StandInWorldModel(hidden=args.hidden, layers=args.layers).eval()
+    if args.model == "standin":
+        model = StandInWorldModel(hidden=args.hidden, layers=args.layers).eval()
+    else:
+        from gvpwm_ros.world_model.config import WorldModelConfig
+        from gvpwm_ros.world_model.model import WorldModel
+
+        torch.manual_seed(0)
+        model = WorldModel(WorldModelConfig(resolution=RES, hidden=args.hidden, layers=args.layers)).eval()
+        model.requires_grad_(False)
     out = Path(args.out)
     # One entry per thread count; a later run with other --threads adds to (or replaces entries of) the same file.
     results = json.loads(out.read_text()) if out.exists() else {"threads": {}}
     results.update(machine={"cpu_count": os.cpu_count(), "platform": platform.platform(), "torch": torch.__version__},
-                   world_model={"latent_dim": 36, "visual_dim": 32, "action_dim": 10, "history": 3,
+                   world_model={"model": args.model, "latent_dim": 36, "visual_dim": 32, "action_dim": 10, "history": 3,
                                 "hidden": args.hidden, "layers": args.layers,
                                 "parameters": sum(p.numel() for p in model.parameters())})
     for threads in args.threads:

@@ -11,7 +11,7 @@ import torch
 
 from gvpwm_ros.planning import (ABLATIONS, GVPWMConfig, GVPWMPlanner, History, PlanningProblem,
                                 augmented_lagrangian_terms, dual_update, paper_config, with_ablation)
-from gvpwm_ros.planning.common import encode_history, rollout, squash
+from gvpwm_ros.planning.common import Adam, encode_history, rollout, squash
 from gvpwm_ros.planning.gvpwm import Subproblem, lagrangian_gradient, video_target
 from toy_models import HistoryMLPModel, ToySim, ToyWorldModel, frame, frames, pointmass, visual
 
@@ -124,6 +124,18 @@ def test_closed_form_gradient_matches_autograd(cfg, n):
     expected = torch.autograd.grad(L, x)[0]
     got = lagrangian_gradient(model, cfg, sub, *variables(), lam, rho, x)
     torch.testing.assert_close(got, expected, rtol=1e-5, atol=1e-5)
+
+
+def test_adam_matches_torch_optim_adam():
+    g = torch.Generator().manual_seed(0)
+    target = torch.randn(10, generator=g)
+    x_ours, x_ref = torch.zeros(10, requires_grad=True), torch.zeros(10, requires_grad=True)
+    ours, ref = Adam(x_ours, lr=0.05, betas=(0.8, 0.99)), torch.optim.Adam([x_ref], lr=0.05, betas=(0.8, 0.99))
+    for _ in range(30):
+        ours.step(torch.autograd.grad(((x_ours - target) ** 4).sum(), x_ours)[0])
+        (x_ref.grad,) = torch.autograd.grad(((x_ref - target) ** 4).sum(), x_ref)
+        ref.step()
+    torch.testing.assert_close(x_ours, x_ref)
 
 
 def test_dual_and_penalty_updates():

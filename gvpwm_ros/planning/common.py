@@ -107,6 +107,26 @@ def encode_history(world_model: LatentWorldModel, history: History, device, dtyp
     return z_hist, a_hist
 
 
+class Adam:
+    """Adam (Kingma & Ba) on one flat leaf tensor, in place: the same update as torch.optim.Adam (tests check it).
+
+    GVP-WM takes ~15,000 of these per episode; torch.optim.Adam's Python bookkeeping costs ~0.3 ms a step on these
+    CPUs, about 10% of a whole inner step with a realistic predictor, against ~20 us for these four tensor ops.
+    """
+
+    def __init__(self, x: torch.Tensor, lr: float, betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8):
+        self.x, self.lr, (self.beta1, self.beta2), self.eps = x, lr, betas, eps
+        self.m, self.v, self.k = torch.zeros_like(x), torch.zeros_like(x), 0  # moments, step count
+
+    @torch.no_grad()
+    def step(self, grad: torch.Tensor) -> None:
+        self.k += 1
+        self.m.lerp_(grad, 1 - self.beta1)
+        self.v.mul_(self.beta2).addcmul_(grad, grad, value=1 - self.beta2)
+        denom = (self.v / (1 - self.beta2**self.k)).sqrt_().add_(self.eps)
+        self.x.addcdiv_(self.m, denom, value=-self.lr / (1 - self.beta1**self.k))
+
+
 def rollout(world_model: LatentWorldModel, z_hist: torch.Tensor, a_hist: torch.Tensor,
             actions: torch.Tensor) -> torch.Tensor:
     """Open-loop rollout of B action sequences from the real history: one batched predict call per model step.

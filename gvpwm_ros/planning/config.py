@@ -56,13 +56,14 @@ class GVPWMConfig:
     rho_max: float = 1e4
     """rho_max: penalty cap (not given in the paper). rho_0 = 1 and gamma = 1.9 reach it after 15 of the 25 outer
     steps, so the last 10 rely on the multipliers (the point of ALM) rather than on an ever stiffer penalty. Higher
-    caps do not help with a fixed-step Adam: its steady-state jitter on Z, times rho, drowns the goal gradient (on the
-    toy models in tests/, rho_max 1e5 tripled the terminal error of 1e4)."""
+    caps do not help with a fixed-step Adam: its steady-state jitter on Z, times rho, drowns the goal gradient. On
+    the toy models of tests/ (lr 0.03, 625 steps, no refinement), 1e5 left a 5x larger open-loop terminal error
+    than 1e4, and 1e3 a 1-8x larger one (weaker enforcement of the dynamics)."""
     lr: float = 0.03
     """eta: Adam learning rate on (Z, A). The paper tuned eta in {0.01, 0.05, 0.1, 0.5, 1.0} and does not report the
     pick. With rho_max = 1e4, 0.03 gave the smallest open-loop terminal error on the test toys (latents and
-    actions of order 1, like the keypoint latents in [-1, 1]): 0.1 left errors 10-50x larger (Adam's jitter times
-    rho), 0.01 was still moving after 625 steps. Re-tune with the trained world model."""
+    actions of order 1, like the keypoint latents in [-1, 1]): 0.1 left errors 10-90x larger (Adam's jitter times
+    rho), 0.01 errors 1-10x larger (slower progress in 625 steps). Re-tune with the trained world model."""
     adam_betas: tuple[float, float] = (0.9, 0.999)
     """Adam's (beta1, beta2), the PyTorch defaults."""
 

@@ -23,7 +23,7 @@ import torch
 import torch.nn.functional as F
 
 from gvpwm_ros.planning.base import History, Planner, PlanningProblem, PlanResult
-from gvpwm_ros.planning.common import (action_bounds, check_problem, check_step, device_and_dtype, encode_frames,
+from gvpwm_ros.planning.common import (Adam, action_bounds, check_problem, check_step, device_and_dtype, encode_frames,
                                        encode_history, goal_cost, rollout, squash)
 from gvpwm_ros.planning.config import GVPWMConfig
 from gvpwm_ros.world_model.base import LatentWorldModel
@@ -236,7 +236,7 @@ class GVPWMPlanner(Planner):
             free_Z = torch.ones(n, D, device=self.device, dtype=self.dtype)
             free_Z[:, :V] = 0.0
             free = torch.cat([free_Z.reshape(-1), torch.ones(n * A, device=self.device, dtype=self.dtype)])
-        optimizer = torch.optim.Adam([x], lr=cfg.lr, betas=cfg.adam_betas, fused=self.device.type in ("cpu", "cuda"))
+        optimizer = Adam(x, lr=cfg.lr, betas=cfg.adam_betas)
         lam = torch.zeros(n, D, device=self.device, dtype=self.dtype)
         rho = cfg.rho_0
 
@@ -247,8 +247,7 @@ class GVPWMPlanner(Planner):
             for _ in range(cfg.I_alm):
                 # Gradients for x only: the world model's weights are constants here (no weight gradients computed).
                 grad = lagrangian_gradient(wm, cfg, sub, *variables(), lam, rho, x)
-                x.grad = grad if free is None else grad.mul_(free)
-                optimizer.step()
+                optimizer.step(grad if free is None else grad.mul_(free))
                 if cfg.action_param == "clip":  # projected gradient step
                     with torch.no_grad():
                         x[n * D :].view(n, A).clamp_(self.low, self.high)
