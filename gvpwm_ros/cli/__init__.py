@@ -19,7 +19,7 @@ import importlib
 import sys
 from types import ModuleType
 
-VERBS = ("data", "train", "wm-eval", "train-idm")
+VERBS = ("data", "train", "wm-eval", "train-idm", "eval")
 
 
 def _load(verb: str) -> ModuleType:

@@ -1,0 +1,161 @@
+"""`gvpwm eval report`: every run's episodes -> results/eval/summary.json and REPORT.md (the paper's tables, plots).
+
+Table 1: success by method and video source over Push-T T 25/50/80 and Wall T 25/50. Table 2: planning time per
+episode. Table 3: motion blur (MB-3/5/10) and the synthetic failure modes at Push-T T=25. Table 4: the Appendix B
+ablations. A cell is empty where that setting was not run; each cell says how many episodes it holds.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from gvpwm_ros.eval.runner import RESULTS_DIR, load_records
+
+SETTINGS = [("pusht", 25), ("pusht", 50), ("pusht", 80), ("wall", 25), ("wall", 50)]
+METHOD_NAMES = {"mpc_cem": "MPC-CEM", "mpc_gd": "MPC-GD", "unipi": "UniPi", "gvpwm": "GVP-WM"}
+SOURCE_ORDER = ["none", "oracle", "mb3", "mb5", "mb10", "teleport", "bilocation", "morph", "rigid_violation"]
+
+
+def summarise(out_dir: Path = RESULTS_DIR) -> list[dict]:
+    """Flat rows {env, horizon, method, source, episodes, success, plan_s_mean} (+ severity, tag, extra figures)."""
+    groups: dict[tuple, list[dict]] = defaultdict(list)
+    for path in sorted((Path(out_dir) / "runs").glob("*.jsonl")):
+        for r in load_records(path):
+            groups[(r["env"], r["horizon"], r["method"], r["source"], r.get("severity"), r.get("tag", ""))].append(r)
+    rows = []
+    for (env, horizon, method, source, severity, tag), rs in sorted(groups.items(), key=lambda kv: str(kv[0])):
+        row = {"env": env, "horizon": horizon, "method": method, "source": source, "episodes": len(rs),
+               "success": round(float(np.mean([r["success"] for r in rs])), 4),
+               "plan_s_mean": round(float(np.mean([r["plan_s"] for r in rs])), 2),
+               "position_error_median": round(float(np.median([r["position_error"] for r in rs])), 2)}
+        if severity is not None:
+            row["severity"] = severity
+        if tag:
+            row["tag"] = tag
+        if env == "pusht":
+            row["angle_error_deg_median"] = round(float(np.median([r["angle_error_deg"] for r in rs])), 2)
+            row["coverage_mean"] = round(float(np.mean([r["coverage"] for r in rs])), 3)
+        rows.append(row)
+    return rows
+
+
+def _cell(rows: list[dict], key: str = "success", **match) -> str:
+    hits = [r for r in rows if all(r.get(k) == v for k, v in match.items()) and not r.get("tag")
+            and "severity" not in r]
+    if not hits:
+        return ""
+    r = hits[0]
+    value = f"{r[key]:.2f}" if key == "success" else f"{r[key]:.1f}"
+    return value if r["episodes"] == 50 else f"{value} (n={r['episodes']})"
+
+
+def _table(header: list[str], body: list[list[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(row) + " |" for row in body]
+    return "\n".join(lines)
+
+
+def render_report(rows: list[dict]) -> str:
+    cols = [f"{'Push-T' if e == 'pusht' else 'Wall'} T={t}" for e, t in SETTINGS]
+    out = ["# Evaluation report", "",
+           "Success on the fixed task sets (50 tasks per setting unless n= says otherwise), same world model for every "
+           "world-model planner. Made by `gvpwm eval report` from results/eval/runs/*.jsonl.", "",
+           "## Table 1: success rate", ""]
+    body = []
+    for method in ("mpc_cem", "mpc_gd"):
+        body.append([METHOD_NAMES[method]] + [_cell(rows, env=e, horizon=t, method=method, source="none")
+                                              for e, t in SETTINGS])
+    for method in ("unipi", "gvpwm"):
+        for source in ("oracle", "mb10", "teleport", "bilocation", "morph", "rigid_violation"):
+            cells = [_cell(rows, env=e, horizon=t, method=method, source=source) for e, t in SETTINGS]
+            if any(cells):
+                body.append([f"{METHOD_NAMES[method]} ({source})"] + cells)
+    out += [_table(["Method"] + cols, body), "", "## Table 2: planning time per episode (s, these 2 CPU cores)", ""]
+    body = []
+    for method, source in (("mpc_cem", "none"), ("mpc_gd", "none"), ("gvpwm", "oracle"), ("unipi", "oracle")):
+        body.append([METHOD_NAMES[method]] + [_cell(rows, "plan_s_mean", env=e, horizon=t, method=method,
+                                                    source=source) for e, t in SETTINGS])
+    out += [_table(["Method"] + cols, body), "", "## Table 3: degraded video plans, Push-T T=25", ""]
+    sources = [s for s in SOURCE_ORDER if s != "none"]
+    body = [[METHOD_NAMES[m]] + [_cell(rows, env="pusht", horizon=25, method=m, source=s) for s in sources]
+            for m in ("gvpwm", "unipi")]
+    out += [_table(["Method"] + sources, body), "", "## Table 4: ablations of GVP-WM, Push-T T=25", ""]
+    ablations = sorted({r["method"] for r in rows if r["method"] not in METHOD_NAMES})
+    body = [[a] + [_cell(rows, env="pusht", horizon=25, method=a, source=s) for s in ("oracle", "mb10", "none")]
+            for a in ablations]
+    body.append(["GVP-WM"] + [_cell(rows, env="pusht", horizon=25, method="gvpwm", source=s)
+                              for s in ("oracle", "mb10", "none")])
+    out += [_table(["Variant", "oracle", "mb10", "none"], body), ""]
+    return "\n".join(out)
+
+
+def plot_report(rows: list[dict], out_dir: Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    paths = []
+    plain = [r for r in rows if not r.get("tag") and "severity" not in r]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    for ax, env in zip(axes, ("pusht", "wall")):
+        for method, source in (("gvpwm", "oracle"), ("mpc_cem", "none"), ("mpc_gd", "none"), ("unipi", "oracle")):
+            pts = sorted((r["horizon"], r["success"]) for r in plain
+                         if r["env"] == env and r["method"] == method and r["source"] == source)
+            if pts:
+                ax.plot(*zip(*pts), marker="o", label=f"{METHOD_NAMES[method]} ({source})")
+        ax.set(title="Push-T" if env == "pusht" else "Wall", xlabel="horizon T", ylabel="success", ylim=(-0.02, 1.02))
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8)
+    fig.tight_layout()
+    paths.append(out_dir / "success_vs_horizon.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(5, 3.6))
+    for method in ("gvpwm", "unipi"):
+        pts = [(k, r["success"]) for k, s in ((0, "oracle"), (3, "mb3"), (5, "mb5"), (10, "mb10")) for r in plain
+               if r["env"] == "pusht" and r["horizon"] == 25 and r["method"] == method and r["source"] == s]
+        if pts:
+            ax.plot(*zip(*sorted(pts)), marker="o", label=METHOD_NAMES[method])
+    ax.set(title="Push-T T=25 under motion blur", xlabel="blur k (0 = oracle)", ylabel="success", ylim=(-0.02, 1.02))
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend()
+    fig.tight_layout()
+    paths.append(out_dir / "success_vs_blur.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    labels, values = [], []
+    for r in plain:
+        if r["method"] in METHOD_NAMES and r["source"] in ("oracle", "none"):
+            labels.append(f"{METHOD_NAMES[r['method']]}\n{r['env']} T={r['horizon']}")
+            values.append(r["plan_s_mean"])
+    if values:
+        ax.barh(range(len(values)), values)
+        ax.set_yticks(range(len(values)), labels, fontsize=6)
+    ax.set(title="planning time per episode", xlabel="seconds")
+    fig.tight_layout()
+    paths.append(out_dir / "planning_time.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+    return paths
+
+
+def write_report(out_dir: Path = RESULTS_DIR) -> tuple[Path, Path]:
+    out_dir = Path(out_dir)
+    rows = summarise(out_dir)
+    if not rows:
+        raise FileNotFoundError(f"no runs under {out_dir / 'runs'}: run `gvpwm eval run` first")
+    summary = out_dir / "summary.json"
+    summary.write_text(json.dumps(rows, indent=1))
+    report = out_dir / "REPORT.md"
+    figures = plot_report(rows, out_dir)
+    text = render_report(rows) + "\n## Plots\n\n" + "\n".join(f"![{p.stem}]({p.name})" for p in figures) + "\n"
+    report.write_text(text)
+    return summary, report

@@ -1,0 +1,147 @@
+"""`gvpwm eval run`: a planner (any method, video source, horizon, ablation) over a fixed task set.
+
+One JSON record per episode is appended to a JSONL file named after the setting, so a run is resumable (finished
+task ids are skipped) and several settings can be compared later by `gvpwm eval report`. Episodes run in parallel
+worker processes, each with one torch thread (two single-thread workers beat one two-thread worker here).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import asdict, dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+
+from tqdm import tqdm
+
+RESULTS_DIR = Path("results/eval")
+
+
+@dataclass
+class EvalSpec:
+    """One evaluation setting."""
+
+    env: str = "pusht"
+    horizon: int = 25
+    method: str = "gvpwm"
+    """gvpwm | mpc_cem | mpc_gd | unipi."""
+    source: str = "oracle"
+    """Video source (gvpwm_ros.video.SOURCES) or none (no video: the baselines that do not use one)."""
+    severity: float | None = None
+    """Corruption severity for the synthetic sources."""
+    ablation: str | None = None
+    """An Appendix B ablation of GVP-WM (planning.config.ABLATIONS)."""
+    n: int = 50
+    """Tasks of the set to run (the first n)."""
+    world_model: str | None = None
+    """World-model checkpoint (default: shipped)."""
+    idm: str | None = None
+    """Inverse-dynamics checkpoint for unipi (default: shipped)."""
+    overrides: dict = field(default_factory=dict)
+    """Planner config overrides by field name."""
+    tag: str = ""
+    """Suffix for the run's name (to keep variants with other overrides apart)."""
+    resolution: int = 64
+
+    def __post_init__(self) -> None:
+        from gvpwm_ros.planning.factory import METHODS
+
+        if self.method not in METHODS:
+            raise ValueError(f"unknown method {self.method!r}: expected one of {', '.join(METHODS)}")
+        if self.method in ("mpc_cem", "mpc_gd") and self.source != "none":
+            raise ValueError(f"{self.method} uses no video: pass --source none")
+        if self.method == "unipi" and self.source == "none":
+            raise ValueError("unipi executes a video plan: pass a --source")
+        if self.method == "gvpwm" and self.source == "none" and self.ablation != "no_video_guidance":
+            raise ValueError("gvpwm needs a video source (or --ablation no_video_guidance)")
+
+    @property
+    def name(self) -> str:
+        parts = [self.env, f"T{self.horizon}", self.method, self.source]
+        if self.severity is not None:
+            parts.append(f"s{self.severity:g}")
+        if self.ablation:
+            parts.append(self.ablation)
+        if self.tag:
+            parts.append(self.tag)
+        return "_".join(parts)
+
+    @property
+    def label(self) -> str:
+        """The method column of the report: the method, or the ablation's name for GVP-WM ablations."""
+        return self.ablation or self.method
+
+
+_WORKER: dict = {}
+
+
+def _init_worker(spec_dict: dict) -> None:
+    import torch
+
+    torch.set_num_threads(1)
+    os.environ["OMP_NUM_THREADS"] = "1"
+    from gvpwm_ros.data.tasks import load_taskset
+    from gvpwm_ros.planning.factory import make_planner
+
+    spec = EvalSpec(**spec_dict)
+    tasks, _ = load_taskset(spec.env, spec.horizon, verify=0)
+    _WORKER["spec"] = spec
+    _WORKER["tasks"] = {t.task_id: t for t in tasks}
+    _WORKER["planner"] = make_planner(spec.method, spec.env, spec.horizon, world_model=spec.world_model,
+                                      idm=spec.idm, ablation=spec.ablation, overrides=spec.overrides or None)
+
+
+def _run_one(task_id: str) -> dict:
+    from gvpwm_ros.eval.episode import run_episode
+
+    spec: EvalSpec = _WORKER["spec"]
+    record = run_episode(_WORKER["tasks"][task_id], _WORKER["planner"], spec.source, spec.resolution,
+                         severity=spec.severity, method=spec.label)
+    record.update(setting=spec.name, ablation=spec.ablation, tag=spec.tag)
+    return record
+
+
+def run_eval(spec: EvalSpec, out_dir: Path = RESULTS_DIR, workers: int = 2, progress: bool = True) -> Path:
+    """Run (or resume) a setting; returns its JSONL path."""
+    from gvpwm_ros.data.tasks import load_taskset
+
+    tasks, _ = load_taskset(spec.env, spec.horizon, verify=1)
+    if not 1 <= spec.n <= len(tasks):
+        raise ValueError(f"n must be in [1, {len(tasks)}], got {spec.n}")
+    path = Path(out_dir) / "runs" / f"{spec.name}.jsonl"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    done = set()
+    if path.exists():
+        for line in path.read_text().splitlines():
+            if line.strip():
+                done.add(json.loads(line)["task_id"])
+    todo = [t.task_id for t in tasks[: spec.n] if t.task_id not in done]
+    (path.with_suffix(".spec.json")).write_text(json.dumps(asdict(spec), indent=1))
+    bar = tqdm(total=spec.n, initial=spec.n - len(todo), desc=spec.name, unit="ep", disable=not progress)
+    wins = sum(json.loads(x)["success"] for x in path.read_text().splitlines() if x.strip()) if done else 0
+    with path.open("a") as f:
+        if workers > 1 and len(todo) > 1:
+            ctx = get_context("spawn")
+            with ctx.Pool(workers, initializer=_init_worker, initargs=(asdict(spec),)) as pool:
+                for record in pool.imap_unordered(_run_one, todo):
+                    wins += record["success"]
+                    f.write(json.dumps(record) + "\n")
+                    f.flush()
+                    bar.update(1)
+                    bar.set_postfix(success=f"{wins}/{bar.n}")
+        else:
+            _init_worker(asdict(spec))
+            for task_id in todo:
+                record = _run_one(task_id)
+                wins += record["success"]
+                f.write(json.dumps(record) + "\n")
+                f.flush()
+                bar.update(1)
+                bar.set_postfix(success=f"{wins}/{bar.n}")
+    bar.close()
+    return path
+
+
+def load_records(path: Path) -> list[dict]:
+    return [json.loads(x) for x in Path(path).read_text().splitlines() if x.strip()]

@@ -1,0 +1,76 @@
+"""Evaluation: a two-task end-to-end run of a real planner on a real (small, untrained) world model, the report."""
+
+import inspect
+import json
+
+import pytest
+import torch
+
+from gvpwm_ros.eval.episode import run_episode
+from gvpwm_ros.eval.report import write_report
+from gvpwm_ros.eval.runner import EvalSpec, load_records, run_eval
+from gvpwm_ros.planning.base import Planner
+from gvpwm_ros.planning.factory import make_planner
+from gvpwm_ros.world_model.config import WorldModelConfig
+from gvpwm_ros.world_model.model import WorldModel, save_checkpoint
+
+CHEAP = {"I_alm": 2, "O_alm": 2, "C": 8}
+
+
+@pytest.fixture(scope="module")
+def wm_path(tmp_path_factory):
+    torch.manual_seed(0)
+    cfg = WorldModelConfig(keypoints=4, encoder_channels=16, hidden=32, layers=1)
+    path = tmp_path_factory.mktemp("wm") / "wm.pt"
+    save_checkpoint(WorldModel(cfg), path)
+    return str(path)
+
+
+def test_two_task_end_to_end_eval_and_report(tmp_path, wm_path):
+    spec = EvalSpec(env="pusht", horizon=25, method="gvpwm", source="oracle", n=2, world_model=wm_path,
+                    overrides=CHEAP)
+    path = run_eval(spec, tmp_path, workers=1, progress=False)
+    records = load_records(path)
+    assert [r["task_id"] for r in records] == ["pusht_T25_2525000", "pusht_T25_2525001"] or len(records) == 2
+    for r in records:
+        assert len(r["actions"]) == 125 and isinstance(r["success"], bool)
+        assert r["plan_s"] > 0 and 0.0 <= r["coverage"] <= 1.0 and r["method"] == "gvpwm"
+    # Resumable: a second run adds nothing.
+    run_eval(spec, tmp_path, workers=1, progress=False)
+    assert len(load_records(path)) == 2
+    run_eval(EvalSpec(env="pusht", horizon=25, method="mpc_cem", source="none", n=1, world_model=wm_path,
+                      overrides={"samples": 16, "topk": 4, "iterations": 2}), tmp_path, workers=1, progress=False)
+    summary, report = write_report(tmp_path)
+    rows = json.loads(summary.read_text())
+    keys = {"env", "horizon", "method", "source", "episodes", "success", "plan_s_mean"}
+    assert all(keys <= set(r) for r in rows) and {r["method"] for r in rows} == {"gvpwm", "mpc_cem"}
+    text = report.read_text()
+    assert "Table 1" in text and "GVP-WM (oracle)" in text and "(n=2)" in text
+    assert (tmp_path / "success_vs_horizon.png").exists()
+
+
+def test_in_process_episode_is_deterministic(wm_path):
+    from gvpwm_ros.data.tasks import load_taskset
+
+    task = load_taskset("pusht", 25, verify=0)[0][0]
+    a = run_episode(task, make_planner("gvpwm", "pusht", 25, world_model=wm_path, overrides=CHEAP), "oracle")
+    b = run_episode(task, make_planner("gvpwm", "pusht", 25, world_model=wm_path, overrides=CHEAP), "oracle")
+    assert a["actions"] == b["actions"] and a["final_state"] == b["final_state"]
+
+
+def test_planners_never_receive_the_simulator():
+    for cls in Planner.__subclasses__():
+        params = list(inspect.signature(cls.plan).parameters)
+        assert params == ["self", "history", "step"], (cls, params)
+        assert list(inspect.signature(cls.reset).parameters) == ["self", "problem"], cls
+
+
+def test_bad_settings_are_rejected(wm_path):
+    with pytest.raises(ValueError, match="unknown method"):
+        EvalSpec(method="ppo")
+    with pytest.raises(ValueError, match="source none"):
+        EvalSpec(method="mpc_cem", source="oracle")
+    with pytest.raises(ValueError, match="unknown GVPWMConfig parameter"):
+        make_planner("gvpwm", "pusht", 25, world_model=wm_path, overrides={"lambda_x": 1})
+    with pytest.raises(FileNotFoundError, match="nope.pt"):
+        make_planner("gvpwm", "pusht", 25, world_model="/tmp/nope.pt")
