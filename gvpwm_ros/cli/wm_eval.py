@@ -17,6 +17,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--windows", type=int, default=1000, help="rollout windows (default 1000)")
     parser.add_argument("--probe-frames", type=int, default=120_000)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--save-probe", type=Path, default=None, help="also save the fitted probe (for shipping)")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -25,7 +26,7 @@ def main(args: argparse.Namespace) -> int:
     cfg = EvalConfig(checkpoint=args.checkpoint, train=args.train, heldout=args.heldout,
                      kinds=tuple(args.kinds.split(",")), windows=args.windows, probe_frames=args.probe_frames,
                      seed=args.seed)
-    result = evaluate(cfg)
+    result = evaluate(cfg, probe_out=args.save_probe)
     write_result(result, args.out)
     print(format_table(result))
     print(f"wrote {args.out}")

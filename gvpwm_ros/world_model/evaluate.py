@@ -110,8 +110,21 @@ def state_distance(env: str, a: np.ndarray, b: np.ndarray) -> dict[str, np.ndarr
             "block_angle_deg": np.rad2deg(np.abs(wrap_angle(a[..., 4] - b[..., 4])))}
 
 
+def save_probe(probe: Probe, path: Path) -> None:
+    torch.save({"d_in": probe.net[0].in_features, "d_out": probe.net[-1].out_features,
+                "state": probe.state_dict()}, path)
+
+
+def load_probe(path: Path) -> Probe:
+    payload = torch.load(path, weights_only=True)
+    probe = Probe(payload["d_in"], payload["d_out"])
+    probe.load_state_dict(payload["state"])
+    probe.eval()
+    return probe
+
+
 @torch.no_grad()
-def evaluate(cfg: EvalConfig, model: WorldModel | None = None, progress: bool = True) -> dict:
+def evaluate(cfg: EvalConfig, model: WorldModel | None = None, probe_out: Path | None = None) -> dict:
     torch.set_num_threads(cfg.threads)
     t0 = time.time()
     if model is None:
@@ -129,6 +142,8 @@ def evaluate(cfg: EvalConfig, model: WorldModel | None = None, progress: bool = 
                   np.array([0]), np.array([len(idx)]), train.seeds[:1], train.kinds[:1], train.layouts[:1])
     z_train = latent_table(model, sub, "encode probe frames")[:, : model.visual_dim]
     probe = fit_probe(z_train, probe_targets(env, sub.state), cfg.probe_steps, cfg.seed)
+    if probe_out is not None:
+        save_probe(probe, probe_out)
     del train, sub
     # 2. Held-out frozen latents.
     z_held = latent_table(model, held, "encode held-out")

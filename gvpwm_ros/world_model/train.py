@@ -121,17 +121,22 @@ def train_autoencoder(model: WorldModel, data: Dataset, cfg: TrainConfig, log: L
 
 
 @torch.no_grad()
-def encode_frames(model: WorldModel, obs: np.ndarray, batch: int = 1024, desc: str = "encode") -> np.ndarray:
-    """Frozen E_phi over every frame: (F, R, R, 3) uint8 -> (F, 2K) float32."""
+def encode_frames(model: WorldModel, obs: np.ndarray, batch: int = 128, desc: str = "encode",
+                  bf16: bool = False) -> np.ndarray:
+    """Frozen E_phi over every frame: (F, R, R, 3) uint8 -> (F, 2K) float32.
+
+    bf16 autocast is 2.5x faster here and moves keypoints by at most ~0.004 (0.1 pixel): used for the predictor's
+    training latents (600k frames), not where latents are compared against fp32 ones."""
     out = np.zeros((len(obs), model.visual_dim), dtype=np.float32)
-    for i in tqdm(range(0, len(obs), batch), desc=desc, unit="batch", leave=False):
-        out[i: i + batch] = model.encode_visual(torch.from_numpy(obs[i: i + batch])).numpy()
+    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+        for i in tqdm(range(0, len(obs), batch), desc=desc, unit="batch", leave=False):
+            out[i: i + batch] = model.encode_visual(torch.from_numpy(obs[i: i + batch])).float().numpy()
     return out
 
 
-def latent_table(model: WorldModel, data: Dataset, desc: str) -> np.ndarray:
+def latent_table(model: WorldModel, data: Dataset, desc: str, bf16: bool = False) -> np.ndarray:
     """(F, D) full latents of every frame: frozen keypoints + normalised proprio."""
-    visual = encode_frames(model, data.obs, desc=desc)
+    visual = encode_frames(model, data.obs, desc=desc, bf16=bf16)
     proprio = model.encode_proprio(torch.from_numpy(data.proprio)).numpy()
     return np.concatenate([visual, proprio], axis=1)
 
@@ -156,8 +161,8 @@ def train_predictor(model: WorldModel, train: Dataset, val: Dataset, cfg: TrainC
     """Stage 2: f_psi on frozen latents, best validation checkpoint kept."""
     torch.manual_seed(cfg.seed + 1)
     rng = np.random.default_rng(cfg.seed + 1)
-    z_train = torch.from_numpy(latent_table(model, train, "encode train"))
-    z_val = torch.from_numpy(latent_table(model, val, "encode val"))
+    z_train = torch.from_numpy(latent_table(model, train, "encode train", bf16=cfg.bf16))
+    z_val = torch.from_numpy(latent_table(model, val, "encode val", bf16=cfg.bf16))
     n = model.history + cfg.rollout
     k = model.frameskip
     starts = train.window_starts(n, k)

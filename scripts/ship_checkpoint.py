@@ -1,0 +1,67 @@
+#!/usr/bin/env python3
+"""Copy a trained world model into gvpwm_ros/checkpoints/ with its probe and a manifest (how it was made, figures).
+
+    .venv/bin/python scripts/ship_checkpoint.py --env pusht --run runs/pusht_v1 --eval results/wm/pusht_wm_eval.json \
+        --probe results/wm/pusht_probe.pt --command "gvpwm data collect ..." --command "gvpwm train ..."
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import platform
+import shutil
+from pathlib import Path
+
+import torch
+
+ROOT = Path(__file__).resolve().parent.parent
+MAX_BYTES = 20 * 1024 * 1024
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--env", required=True, choices=("pusht", "wall"))
+    p.add_argument("--run", required=True, type=Path, help="training run folder (model.pt, log.jsonl)")
+    p.add_argument("--eval", required=True, type=Path, help="wm-eval JSON of this checkpoint")
+    p.add_argument("--probe", required=True, type=Path, help="probe saved by wm-eval --save-probe")
+    p.add_argument("--command", action="append", default=[], help="a command that made it (repeat, in order)")
+    args = p.parse_args()
+
+    out = ROOT / "gvpwm_ros" / "checkpoints"
+    out.mkdir(parents=True, exist_ok=True)
+    ckpt = out / f"{args.env}_wm.pt"
+    src = args.run / "model.pt"
+    if src.stat().st_size > MAX_BYTES:
+        raise SystemExit(f"{src} is {src.stat().st_size / 1e6:.1f} MB, over the 20 MB limit for shipped checkpoints")
+    shutil.copyfile(src, ckpt)
+    shutil.copyfile(args.probe, out / f"{args.env}_probe.pt")
+    payload = torch.load(ckpt, weights_only=True)
+    train = payload["meta"].get("train", {})
+    datasets = {}
+    for key in ("data", "val"):
+        meta = json.loads((Path(train["config"][key]) / "meta.json").read_text())
+        datasets[key] = {"path": train["config"][key], "split": meta["collect"]["split"],
+                         "episodes": meta["episodes"], "collect": meta["collect"]}
+    result = json.loads(args.eval.read_text())
+    manifest = {
+        "checkpoint": ckpt.name, "sha256": hashlib.sha256(ckpt.read_bytes()).hexdigest(),
+        "size_bytes": ckpt.stat().st_size, "probe": f"{args.env}_probe.pt",
+        "config": payload["config"],
+        "commands": args.command,
+        "data": datasets,
+        "seed_ranges": "train seeds 0.., val 1,000,000.., test 2,000,000.. (episode i of a split: base + i); "
+                       "task sets 2,500,000 + 1000 T ..",
+        "training": {"ae_seconds": round(train.get("ae_seconds", 0), 1), "ae_steps": train.get("ae_step"),
+                     "predictor_seconds": round(train.get("predictor_seconds", 0), 1),
+                     "predictor_step_of_best_val": train.get("predictor_step"), "best_val": train.get("best_val"),
+                     "machine": f"{platform.machine()}, 2 CPU cores, no GPU", "torch": torch.__version__},
+        "wm_eval": {k: result[k] for k in ("frozen_probe", "rollout", "windows", "heldout_frames", "eval_config")},
+    }
+    (out / f"{args.env}_wm.json").write_text(json.dumps(manifest, indent=1))
+    print(f"shipped {ckpt} ({ckpt.stat().st_size / 1e6:.1f} MB) with {args.env}_wm.json and {args.env}_probe.pt")
+
+
+if __name__ == "__main__":
+    main()
