@@ -13,6 +13,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/ActionCommand.msg"
   "msg/EpisodeStatus.msg"
   "msg/PlannerStatus.msg"
+  "msg/Proprioception.msg"
   "msg/Task.msg"
   "msg/VideoPlan.msg"
   DEPENDENCIES builtin_interfaces std_msgs sensor_msgs

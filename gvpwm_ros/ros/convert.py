@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from gvpwm_msgs.msg import ActionCommand, EpisodeStatus, PlannerStatus, Task, VideoPlan
+from gvpwm_msgs.msg import ActionCommand, EpisodeStatus, PlannerStatus, Proprioception, Task, VideoPlan
 from sensor_msgs.msg import Image
 from std_msgs.msg import Header
 
@@ -104,6 +104,33 @@ def msg_to_image(msg: Image, expected_size: int | None = None) -> np.ndarray:
     rows = np.frombuffer(msg.data, dtype=np.uint8).reshape(height, step)
     rgb = rows[:, : width * 3].reshape(height, width, 3)
     return rgb[..., ::-1] if msg.encoding == "bgr8" else rgb
+
+
+# --- proprioception ------------------------------------------------------------------
+
+
+def proprio_to_msg(values: np.ndarray, task_id: str, step_index: int, stamp: Time | None = None,
+                   frame_id: str = "world") -> Proprioception:
+    """A Proprioception message; ``stamp`` must be the stamp of the observation image it belongs to."""
+    vector = _finite_vector(values, "proprioception")
+    if len(vector) == 0:
+        raise ValueError("proprioception must have at least one value")
+    if step_index < 0:
+        raise ValueError(f"step_index must be >= 0, got {step_index}")
+    return Proprioception(header=_header(stamp, frame_id), task_id=task_id, step_index=int(step_index),
+                          values=_array("d", vector))
+
+
+def msg_to_proprio(msg: Proprioception, expected_dim: int | None = None) -> np.ndarray:
+    """The ``(P,) float64`` proprioceptive vector of a Proprioception message, checked finite."""
+    values = np.frombuffer(msg.values, dtype=np.float64) if len(msg.values) else np.zeros(0)
+    if len(values) == 0:
+        raise ValueError(f"proprioception for step {msg.step_index} has no values")
+    if expected_dim is not None and len(values) != expected_dim:
+        raise ValueError(f"proprioception must have {expected_dim} values, got {len(values)}")
+    if not np.all(np.isfinite(values)):
+        raise ValueError(f"proprioception for step {msg.step_index} contains NaN or inf: {values}")
+    return values
 
 
 # --- video plans -----------------------------------------------------------------
@@ -262,6 +289,7 @@ class PlannerStatusData:
     iterations: int = 0
     rejected_messages: int = 0
     last_rejection: str = ""
+    solved: bool = True  # False: a counters-only status (an input was rejected), no solve
 
 
 @dataclass
@@ -275,6 +303,10 @@ class EpisodeStatusData:
     position_error: float = 0.0
     angle_error_rad: float = 0.0
     coverage: float = 0.0
+    rejected_messages: int = 0
+    last_rejection: str = ""
+    stale_commands: int = 0
+    held_actions: int = 0
 
 
 def planner_status_to_msg(status: PlannerStatusData, stamp: Time | None = None) -> PlannerStatus:

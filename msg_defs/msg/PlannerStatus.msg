@@ -1,10 +1,14 @@
-# What the planner did at one world-model step (one per solve).
+# What the planner did at one world-model step (one per solve), or, with solved false,
+# only its counters (published when an input is rejected).
 
 # stamp: time the solve finished.
 std_msgs/Header header
 
 # Task this status belongs to.
 string task_id
+
+# True: this status reports a solve; false: no solve, only the counters changed.
+bool solved
 
 # World-model step the solve was for, 0-based.
 uint32 step_index

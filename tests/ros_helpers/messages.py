@@ -41,6 +41,11 @@ def _action_command():
                                  observation_stamp=Time(sec=11, nanosec=999), stamp=STAMP)
 
 
+def _proprioception():
+    return convert.proprio_to_msg(np.array([256.5, 100.25, -3.0, 0.125]), task_id="task-Proprioception",
+                                  step_index=2, stamp=STAMP)
+
+
 def _planner_status():
     status = convert.PlannerStatusData(
         task_id="task-PlannerStatus", step_index=4, method="gvpwm", cost_total=1.5, cost_video=0.75,
@@ -63,6 +68,7 @@ SAMPLES = {
     "Task": (_task, "LATCHED"),
     "VideoPlan": (_video_plan, "LATCHED"),
     "ActionCommand": (_action_command, "COMMAND"),
+    "Proprioception": (_proprioception, "OBSERVATION"),
     "PlannerStatus": (_planner_status, "STATUS"),
     "EpisodeStatus": (_episode_status, "STATUS"),
 }
