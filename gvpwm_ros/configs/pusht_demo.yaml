@@ -1,0 +1,15 @@
+# make demo: one Push-T task (the first of the shipped T=25 set) with the oracle video plan, GVP-WM with the
+# paper's settings on the shipped checkpoint (gvpwm_ros/checkpoints/pusht_wm.pt), lockstep. The graph stops
+# when the episode ends.   gvpwm launch pusht_demo --record bags/demo && gvpwm analyze bags/demo
+nodes:
+  sim_node:
+    env: pusht
+    mode: lockstep
+    horizon: 25
+    task_index: 0
+    episodes: 1
+    exit_when_done: true
+  video_node:
+    source: oracle
+  planner_node:
+    method: gvpwm

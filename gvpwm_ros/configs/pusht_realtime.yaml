@@ -1,0 +1,15 @@
+# Push-T T=25 in real time: physics at the env's 10 Hz control rate whatever the planner does; the latest command
+# is held, commands more than stale_steps model steps old are dropped. GVP-WM, paper settings, oracle plan.
+nodes:
+  sim_node:
+    env: pusht
+    mode: realtime
+    horizon: 25
+    real_time_factor: 1.0
+    stale_steps: 1
+    episodes: 1
+    exit_when_done: true
+  video_node:
+    source: oracle
+  planner_node:
+    method: gvpwm

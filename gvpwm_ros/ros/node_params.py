@@ -1,0 +1,66 @@
+"""The parameters of sim_node, video_node, planner_node and the recorder (see gvpwm_ros.ros.params).
+
+Free of ROS imports: the launcher validates configurations against these tables before it starts a process.
+"""
+
+from __future__ import annotations
+
+from gvpwm_ros.ros.params import Param
+
+SIM_NODE = (
+    Param("env", "pusht", "simulator: pusht or wall"),
+    Param("mode", "lockstep", "lockstep: one model step per action command for the latest observation "
+          "(deterministic); realtime: physics at its own rate, the latest command held"),
+    Param("resolution", 64, "side of the square rgb8 observation and goal images, pixels"),
+    Param("horizon", 25, "T, model steps per episode; selects the task set <env>_T<horizon>"),
+    Param("taskset_dir", "", "folder of task set files <env>_T<horizon>.npz; empty: the shipped sets"),
+    Param("task_index", 0, "index of the first task in the task set (the next episodes take the following ones)"),
+    Param("seed", -1, "-1: tasks from the task set; >= 0: a task made from this seed (expert segment), "
+          "the next episodes from seed + 1, ..."),
+    Param("episodes", 1, "episodes to run; 0: no limit"),
+    Param("auto_reset", True, "start the next task as soon as an episode ends; false: wait for a message on reset"),
+    Param("exit_when_done", False, "exit (code 0) after the last episode; the launcher then stops the graph"),
+    Param("republish_s", 1.0, "lockstep: re-send the latest observation when no command answered it for this "
+          "long, seconds (a planner that started or restarted late still gets it)"),
+    Param("step_period_s", 0.0, "lockstep: minimum wall time between two observations, seconds (0: as fast "
+          "as the planner answers); for watching an episode, or to slow it down in tests"),
+    Param("wait_for_subscribers", 1, "start the first episode only once observation has this many subscribers "
+          "(a planner; gvpwm launch counts the planner and the recorder it starts unless this is set)"),
+    Param("start_delay_s", 0.5, "seconds to wait before the first episode, after the subscribers are there: "
+          "lets them match the other topics too"),
+    Param("real_time_factor", 1.0, "realtime: simulated seconds per wall-clock second"),
+    Param("stale_steps", 1, "realtime: a command answering an observation more than this many model steps old "
+          "is stale: dropped and counted"),
+)
+
+VIDEO_NODE = (
+    Param("source", "oracle", "video plan source: a name of gvpwm_ros.video.SOURCES (oracle, mb3, mb5, mb10, "
+          "teleport, bilocation, morph, rigid_violation) or file"),
+    Param("severity", -1.0, "corruption severity in [0, 1] for the synthetic sources; -1: the source's default"),
+    Param("seed", 0, "seed of the source's random choices"),
+    Param("video_file", "", "source file: a video (.mp4, ...), .npz/.npy frames or a folder of PNGs, spanning "
+          "the task from start to goal"),
+    Param("resolution", 64, "side of the published frames, pixels (the observation size)"),
+    Param("taskset_dir", "", "folder of task set files to find tasks in; empty: the shipped sets"),
+)
+
+PLANNER_NODE = (
+    Param("method", "gvpwm", "planner: gvpwm, mpc_cem, mpc_gd or unipi"),
+    Param("world_model", "", "world-model checkpoint (.pt); empty: the shipped gvpwm_ros/checkpoints/<env>_wm.pt"),
+    Param("idm", "", "inverse-dynamics checkpoint for unipi; empty: the shipped <env>_idm.pt"),
+    Param("ablation", "", "GVP-WM ablation (a key of gvpwm_ros.planning.config.ABLATIONS); empty: none"),
+    Param("planner_overrides", "{}", "planner config fields to change, as a JSON object, e.g. "
+          "{\"I_alm\": 10, \"C\": 100}; unknown names are an error"),
+    Param("resolution", 64, "expected side of the observation images, pixels; other sizes are rejected"),
+    Param("torch_threads", 1, "torch intra-op threads for the solves (0: torch's default). 1 is fastest on "
+          "a loaded 2-core machine"),
+    Param("publish_imagined", False, "publish the decoded imagined frames of each GVP-WM solve on imagined"),
+)
+
+RECORDER = (
+    Param("bag", "", "output bag folder (must not exist); empty: bags/<date>-<time>"),
+    Param("topics", "", "comma-separated topics to record; empty: every topic of the graph (gvpwm_ros.ros.graph)"),
+    Param("discover_s", 0.5, "how often to look for further topics in the node's namespace, seconds (0: never)"),
+)
+
+NODES = {"sim_node": SIM_NODE, "video_node": VIDEO_NODE, "planner_node": PLANNER_NODE, "recorder": RECORDER}

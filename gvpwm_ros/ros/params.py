@@ -1,0 +1,88 @@
+"""Node parameters: one table per node (name, default, description), used twice.
+
+- The node declares every entry with a ``ParameterDescriptor`` (description, read-only) and its default, and
+  refuses to start when a parameter file or ``-p`` names a parameter it does not have (rclpy alone would
+  silently ignore it): ``declare(node, SPEC)``.
+- The launcher checks a YAML configuration against the same table before it starts anything, so an unknown
+  name or a wrong type is a clear error, not a node that dies later: ``validate(node_name, SPEC, values)``.
+
+Only plain values (bool, int, float, str, and lists of them) are ROS parameters. A ``dict`` in a launch file
+for a str parameter whose description says "JSON" (e.g. planner_node's ``planner_overrides``) is passed as JSON.
+This module imports rclpy only inside ``declare``.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from types import SimpleNamespace
+
+
+@dataclass(frozen=True)
+class Param:
+    name: str
+    default: bool | int | float | str
+    description: str
+
+
+def spec_table(spec: tuple[Param, ...]) -> dict[str, Param]:
+    return {p.name: p for p in spec}
+
+
+def coerce(node_name: str, param: Param, value):
+    """``value`` as the parameter's type (int -> float allowed, dict -> JSON for str), else ValueError."""
+    kind = type(param.default)
+    where = f"{node_name}.{param.name}"
+    if kind is bool:
+        if isinstance(value, bool):
+            return value
+    elif kind is int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+    elif kind is float:
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return float(value)
+    elif kind is str:
+        if isinstance(value, str):
+            return value
+        if isinstance(value, (dict, list)):
+            return json.dumps(value)
+        if value is None:
+            return ""
+    raise ValueError(f"{where} must be a {kind.__name__} ({param.description}), got {value!r}")
+
+
+def validate(node_name: str, spec: tuple[Param, ...], values: dict | None) -> dict:
+    """The parameters of ``values`` coerced to their types; unknown names are a ValueError listing the known."""
+    table = spec_table(spec)
+    values = dict(values or {})
+    unknown = sorted(set(values) - set(table))
+    if unknown:
+        raise ValueError(f"{node_name}: unknown parameter(s) {', '.join(unknown)}; "
+                         f"{node_name} has: {', '.join(sorted(table))}")
+    return {name: coerce(node_name, table[name], value) for name, value in values.items()}
+
+
+def declare(node, spec: tuple[Param, ...]) -> SimpleNamespace:
+    """Declare every parameter of ``spec`` on ``node`` (read-only, with its description) and return their values.
+
+    Raises ValueError when the node was given parameters it does not declare (a typo in a YAML file)."""
+    from rcl_interfaces.msg import ParameterDescriptor
+
+    values = {}
+    for p in spec:
+        descriptor = ParameterDescriptor(description=p.description, read_only=True)
+        values[p.name] = node.declare_parameter(p.name, p.default, descriptor).value
+    overrides = set(getattr(node, "_parameter_overrides", {}))  # what --params-file / -p gave this node
+    unknown = sorted(overrides - set(node._parameters))  # declared: these and rclpy's own (use_sim_time)
+    if unknown:
+        raise ValueError(f"{node.get_name()}: unknown parameter(s) {', '.join(unknown)}; "
+                         f"known: {', '.join(p.name for p in spec)}")
+    return SimpleNamespace(**values)
+
+
+def describe(spec: tuple[Param, ...]) -> str:
+    """A Markdown table of the parameters (for docs/interfaces.md)."""
+    rows = ["| Parameter | Default | Description |", "|---|---|---|"]
+    rows += [f"| `{p.name}` | `{json.dumps(p.default)}` | {p.description} |" for p in spec]
+    return "\n".join(rows)

@@ -1,0 +1,187 @@
+"""planner_node's machinery without ROS: the observation history it keeps and the thread its solves run in.
+
+The node's executor only converts and validates messages; a solve (seconds with the paper's settings) runs in
+``PlanningWorker``'s thread, so shutdown, a new task or a new video plan are handled while it runs. A job names
+the problem generation it was made for: a result that arrives after the task or the plan changed is dropped.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+import traceback
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from gvpwm_ros.planning.base import History, PlanningProblem, PlanResult
+
+HISTORY = 3  # observations the planner is given, as gvpwm_ros.eval.episode.run_episode gives them
+
+
+class ObservationHistory:
+    """The observations received and the action chunks sent for one task, by model step.
+
+    ``history(step)`` is what run_episode passes to the planner at that step: the last (up to 3) observations
+    ending at ``step`` and the chunks executed between them, taken only over consecutive steps whose chunk is
+    known (after a planner restart mid-episode the history starts again at the first observation seen).
+    """
+
+    def __init__(self, frameskip: int, keep: int = HISTORY) -> None:
+        self.frameskip, self.keep = frameskip, keep
+        self.pixels: dict[int, np.ndarray] = {}
+        self.proprio: dict[int, np.ndarray] = {}
+        self.actions: dict[int, np.ndarray] = {}
+
+    def add_observation(self, step: int, pixels: np.ndarray, proprio: np.ndarray) -> None:
+        self.pixels[step], self.proprio[step] = np.array(pixels), np.asarray(proprio, dtype=np.float64)
+        self._forget(step)
+
+    def add_action(self, step: int, chunk: np.ndarray) -> None:
+        """The chunk sent for ``step`` (what the simulator executes between observations step and step + 1)."""
+        self.actions[step] = np.asarray(chunk, dtype=np.float64)
+        self._forget(step)
+
+    def _forget(self, newest: int) -> None:
+        for table in (self.pixels, self.proprio, self.actions):
+            for old in [s for s in table if s <= newest - self.keep - 1]:
+                del table[old]
+
+    def history(self, step: int) -> History:
+        steps = [step]
+        while len(steps) < self.keep and steps[0] - 1 in self.pixels and steps[0] - 1 in self.actions:
+            steps.insert(0, steps[0] - 1)
+        k_actions = [self.actions[s] for s in steps[:-1]]
+        actions = np.stack(k_actions) if k_actions else np.zeros((0, self.frameskip, 2))
+        return History(np.stack([self.pixels[s] for s in steps]), np.stack([self.proprio[s] for s in steps]), actions)
+
+
+@dataclass
+class ProblemSpec:
+    """What the worker builds a planner for: the task's env and horizon, and the planning problem."""
+
+    generation: int
+    env: str
+    horizon: int
+    problem: PlanningProblem
+
+
+@dataclass
+class Job:
+    generation: int
+    task_id: str
+    step: int
+    history: History
+    observation_stamp: object  # builtin_interfaces/Time, echoed in the command
+    received_s: float = field(default_factory=time.perf_counter)
+
+
+def method_uses_video(method: str, ablation: str = "", overrides: dict | None = None) -> bool:
+    """Whether a planner configuration needs the video plan (gvpwm unless its video guidance is ablated; unipi)."""
+    if method == "unipi":
+        return True
+    if method != "gvpwm":
+        return False
+    import dataclasses
+
+    from gvpwm_ros.planning.config import GVPWMConfig, with_ablation
+
+    config = with_ablation(GVPWMConfig(), ablation) if ablation else GVPWMConfig()
+    known = {f.name for f in dataclasses.fields(config)}
+    return dataclasses.replace(config, **{k: v for k, v in (overrides or {}).items() if k in known}).uses_video
+
+
+def parse_overrides(text: str) -> dict:
+    """planner_node's planner_overrides parameter (a JSON object) as a dict; ValueError with the reason."""
+    try:
+        value = json.loads(text or "{}")
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"planner_overrides must be a JSON object, got {text!r}: {exc}") from None
+    if not isinstance(value, dict):
+        raise ValueError(f"planner_overrides must be a JSON object, got {text!r}")
+    return value
+
+
+class PlanningWorker:
+    """One thread that owns the planner: builds it for a problem, resets it, and runs the latest job.
+
+    ``make_planner(env, horizon)`` builds a planner (called again only when env or horizon change);
+    ``on_result(job, result, seconds)`` and ``on_error(job, message, traceback_text)`` are called from the thread.
+    Only the newest job waits: a job submitted while another waits replaces it (receding horizon plans for
+    the newest observation).
+    """
+
+    def __init__(self, make_planner: Callable[[str, int], object],
+                 on_result: Callable[[Job, PlanResult, float], None], on_error: Callable[[Job, str, str], None],
+                 name: str = "planning-worker") -> None:
+        self._make_planner, self._on_result, self._on_error = make_planner, on_result, on_error
+        self._lock = threading.Condition()
+        self._spec: ProblemSpec | None = None
+        self._job: Job | None = None
+        self._stopping = False
+        self.busy = False
+        self._planner, self._built_for, self._reset_generation = None, None, None
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self._thread.start()
+
+    # --- called from the executor ---------------------------------------------------------------------
+    def set_problem(self, spec: ProblemSpec) -> None:
+        with self._lock:
+            self._spec, self._job = spec, None
+            self._lock.notify()
+
+    def submit(self, job: Job) -> None:
+        with self._lock:
+            self._job = job
+            self._lock.notify()
+
+    def current_generation(self) -> int | None:
+        with self._lock:
+            return None if self._spec is None else self._spec.generation
+
+    def stop(self, timeout: float = 0.0) -> bool:
+        """Ask the thread to stop; True when it did within ``timeout`` (a running solve is not interrupted)."""
+        with self._lock:
+            self._stopping = True
+            self._lock.notify()
+        self._thread.join(timeout)
+        return not self._thread.is_alive()
+
+    # --- the thread ------------------------------------------------------------------------------------
+    def _run(self) -> None:
+        while True:
+            with self._lock:
+                while not self._stopping and (self._job is None or self._spec is None):
+                    self._lock.wait()
+                if self._stopping:
+                    return
+                job, spec, self._job = self._job, self._spec, None
+                self.busy = True
+            try:
+                if job.generation != spec.generation:
+                    continue  # made for an older task or plan
+                self._prepare(spec)
+                t0 = time.perf_counter()
+                result = self._planner.plan(job.history, job.step)
+                seconds = time.perf_counter() - t0
+                if self.current_generation() == job.generation:  # the task or plan did not change meanwhile
+                    self._on_result(job, result, seconds)
+            except Exception as exc:  # a planner error must not kill the node: report it and wait for the next
+                self._on_error(job, f"{type(exc).__name__}: {exc}", traceback.format_exc(limit=6))
+            finally:
+                self.busy = False
+
+    def _prepare(self, spec: ProblemSpec) -> None:
+        if self._planner is None or self._built_for != (spec.env, spec.horizon):
+            self._planner, self._reset_generation = None, None
+            self._planner = self._make_planner(spec.env, spec.horizon)
+            self._built_for = (spec.env, spec.horizon)
+        if self._reset_generation != spec.generation:
+            self._planner.reset(spec.problem)
+            self._reset_generation = spec.generation
+
+    @property
+    def planner(self):
+        return self._planner

@@ -1,0 +1,141 @@
+"""The recorder: every topic of the graph into a rosbag2 bag (MCAP storage, metadata.yaml, version 9).
+
+There is no rosbag2 wheel: messages arrive as serialized CDR (raw subscriptions, nothing deserialized) and are
+written with rosbags' Writer, schemas generated for ROS 2 from the installed message definitions (gvpwm_msgs
+from the venv's share/, the rest from rosbags' Jazzy store). The graph's topics (gvpwm_ros.ros.graph) are
+subscribed from the start with their own QoS (latched ones transient local); further topics of the namespace
+are found every discover_s. SIGINT and SIGTERM end the recording: what already arrived is drained from the
+middleware for a moment, then the bag is closed (index and metadata written), so nothing received is lost.
+
+    python -m gvpwm_ros.ros.record --ros-args -p bag:=bags/run1      (gvpwm record --bag bags/run1)
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import time
+from datetime import datetime
+from pathlib import Path
+
+from gvpwm_ros.ros.environment import apply_to_current_process
+from gvpwm_ros.ros.graph import TOPICS, message_class, qos_profile
+from gvpwm_ros.ros.node_params import RECORDER
+
+IGNORED = ("/rosout", "/parameter_events")
+DRAIN_S = 0.3  # after the stop signal: spin until nothing arrived for this long (at most 10x)
+
+
+def typestore():
+    """rosbags' Jazzy type store with this project's gvpwm_msgs registered from their installed .msg files."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    types = {}
+    for path in sorted(Path(sys.prefix, "share", "gvpwm_msgs", "msg").glob("*.msg")):
+        types.update(get_types_from_msg(path.read_text(), f"gvpwm_msgs/msg/{path.stem}"))
+    store.register(types)
+    return store
+
+
+def default_bag() -> Path:
+    return Path("bags") / datetime.now().strftime("%Y%m%d-%H%M%S")
+
+
+class Recorder:
+    """A node with raw subscriptions that writes what it receives; ``close()`` finishes the bag."""
+
+    def __init__(self) -> None:
+        from rclpy.node import Node
+        from rosbags.rosbag2 import StoragePlugin, Writer
+
+        from gvpwm_ros.ros.params import declare
+
+        self.node = Node("recorder")
+        p = declare(self.node, RECORDER)
+        self.store = typestore()
+        self.path = Path(p.bag) if p.bag else default_bag()
+        if self.path.exists():
+            raise ValueError(f"recorder: bag {self.path} exists already; choose a new folder")
+        self.writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+        self.writer.open()
+        self.connections, self.last_message = {}, time.monotonic()
+        self.namespace = self.node.get_namespace().rstrip("/")
+        wanted = [t.strip() for t in p.topics.split(",") if t.strip()] or list(TOPICS)
+        for name in wanted:
+            if name not in TOPICS:
+                raise ValueError(f"recorder: {name!r} is not a topic of the graph; known: {', '.join(TOPICS)}")
+            topic = TOPICS[name]
+            self.subscribe(self.node.resolve_topic_name(name), topic.type, qos_profile(topic))
+        if p.discover_s > 0 and not p.topics:
+            self.node.create_timer(p.discover_s, self.discover)
+        self.node.get_logger().info(f"recording {len(self.connections)} topics into {self.path}")
+
+    def subscribe(self, topic: str, type_name: str, qos) -> None:
+        connection = self.writer.add_connection(topic, type_name, typestore=self.store)
+        self.connections[topic] = connection
+
+        def write(data: bytes) -> None:
+            self.writer.write(connection, time.time_ns(), data)
+            self.last_message = time.monotonic()
+
+        self.node.create_subscription(message_class(type_name), topic, write, qos, raw=True)
+
+    def discover(self) -> None:
+        """Topics under the namespace that the table does not name (e.g. a user's extra publisher)."""
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+        for topic, types in self.node.get_topic_names_and_types():
+            if topic in self.connections or topic in IGNORED or not topic.startswith(self.namespace + "/"):
+                continue
+            type_name = types[0]
+            try:
+                self.store.get_msgdef(type_name)
+            except Exception:
+                continue  # a type rosbags does not know: cannot write its schema
+            infos = self.node.get_publishers_info_by_topic(topic)
+            latched = any(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
+            qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+            self.subscribe(topic, type_name, qos)
+            self.node.get_logger().info(f"recording {topic} ({type_name}) too")
+
+    def close(self) -> None:
+        counts = {t: self.writer.counts[c.id] for t, c in self.connections.items()}
+        self.writer.close()
+        print(f"recorder: wrote {sum(counts.values())} messages on {len(counts)} topics to {self.path}", flush=True)
+
+
+def main(args=None) -> int:
+    apply_to_current_process()
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    stop = []
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)  # our handlers: drain before closing
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.append(True))
+    recorder = None
+    try:
+        recorder = Recorder()
+        executor = SingleThreadedExecutor()
+        executor.add_node(recorder.node)
+        while not stop:
+            executor.spin_once(timeout_sec=0.1)
+        recorder.last_message, deadline = time.monotonic(), time.monotonic() + 10 * DRAIN_S
+        while time.monotonic() - recorder.last_message < DRAIN_S and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr, flush=True)
+        return 2
+    finally:
+        if recorder is not None:
+            recorder.close()
+            recorder.node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

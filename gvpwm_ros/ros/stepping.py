@@ -1,0 +1,76 @@
+"""sim_node's episode logic without ROS: which command runs, when a command is stale, and what was executed.
+
+``Episode`` owns the simulator of one task. Lockstep: ``execute(chunk)`` runs one model step (frameskip env
+steps) of exactly the float32 actions of the command, converted to float64 as run_episode converts the planner's
+float32 output, so the trajectory is the in-process evaluation's. Real time: ``tick()`` runs one env step with
+the action of the latest command (its next action, or its last one held when it has run out).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gvpwm_ros.data.tasks import Task
+from gvpwm_ros.ros.convert import EpisodeStatusData
+
+
+class Episode:
+    def __init__(self, task: Task, resolution: int) -> None:
+        self.task, self.k = task, task.frameskip
+        self.env = task.make_env(resolution)
+        self.step = 0  # model steps executed
+        self.env_step = 0
+        self.info: dict = {}
+        self.command: np.ndarray | None = None  # real time: the latest accepted chunk, and the env step it began
+        self.command_start = 0
+        self.executed: list[np.ndarray] = []  # real time: the env actions of the running model step
+        self.held = 0
+        self.ended = False  # set by sim_node when the episode is over (done, or aborted by a reset)
+
+    @property
+    def done(self) -> bool:
+        return self.step >= self.task.horizon
+
+    def observe(self) -> dict:
+        return self.env.observe()
+
+    def execute(self, chunk: np.ndarray) -> None:
+        """Lockstep: one model step of the command's actions."""
+        assert not self.done and chunk.shape == (self.k, 2)
+        for action in np.asarray(chunk, dtype=np.float64):
+            _, _, _, _, self.info = self.env.step(action)
+        self.step += 1
+        self.env_step += self.k
+
+    # --- real time -------------------------------------------------------------------------------------
+    def accept(self, chunk: np.ndarray) -> None:
+        self.command, self.command_start = np.asarray(chunk, dtype=np.float64), self.env_step
+
+    def tick(self) -> bool:
+        """Real time: one env step; True when it completed a model step (then ``executed`` holds its actions)."""
+        j = self.env_step - self.command_start
+        if self.command is not None and j < len(self.command):
+            action = self.command[j]
+        else:  # no fresh action: hold the latest command's last one (standing still before any command)
+            action = self.command[-1] if self.command is not None else np.zeros(2)
+            self.held += 1
+        _, _, _, _, self.info = self.env.step(action)
+        self.executed.append(action)
+        self.env_step += 1
+        if self.env_step % self.k == 0:
+            self.step += 1
+            return True
+        return False
+
+    def take_executed(self) -> np.ndarray:
+        chunk, self.executed = np.stack(self.executed), []
+        return chunk
+
+    def status(self, rejected: int = 0, last_rejection: str = "", stale: int = 0, held: int = 0) -> EpisodeStatusData:
+        info = self.info
+        coverage = float(info.get("coverage", 0.0))
+        return EpisodeStatusData(
+            task_id=self.task.task_id, step_index=self.step, done=self.done, success=bool(info.get("success", False)),
+            position_error=float(info.get("position_error", 0.0)), angle_error_rad=float(info.get("angle_error", 0.0)),
+            coverage=coverage, rejected_messages=rejected, last_rejection=last_rejection, stale_commands=stale,
+            held_actions=held)

@@ -1,0 +1,201 @@
+"""planner_node: GVP-WM (or a baseline) in receding horizon on each new observation.
+
+Subscribes to task, video_plan, observation and proprio (paired by stamp); publishes action, planner_status and,
+optionally, imagined. Solves run in a PlanningWorker thread, so the executor stays free: a new task or plan
+supersedes a running solve (its result is dropped), and SIGINT/SIGTERM stop the node at once.
+
+    python planner_node/planner_node.py --ros-args --params-file planner.yaml
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import threading
+
+import numpy as np
+from gvpwm_msgs.msg import ActionCommand, PlannerStatus, Proprioception, Task, VideoPlan
+from rclpy.node import Node
+from sensor_msgs.msg import Image
+
+from gvpwm_ros.planning.base import PlanningProblem
+from gvpwm_ros.ros import convert, node, qos
+from gvpwm_ros.ros.node_params import PLANNER_NODE
+from gvpwm_ros.ros.params import declare
+from gvpwm_ros.ros.planning_worker import (Job, ObservationHistory, PlanningWorker, ProblemSpec, method_uses_video,
+                                           parse_overrides)
+from gvpwm_ros.video.align import temporal_align
+
+STATUS_KEYS = ("cost_total", "cost_video", "cost_goal", "cost_action", "dynamics_violation")
+
+
+class PlannerNode(Node):
+    def __init__(self) -> None:
+        super().__init__("planner_node")
+        self.p = declare(self, PLANNER_NODE)
+        self.overrides = parse_overrides(self.p.planner_overrides)
+        self.needs_video = method_uses_video(self.p.method, self.p.ablation, self.overrides)
+        if self.p.torch_threads > 0:
+            import torch
+
+            torch.set_num_threads(self.p.torch_threads)
+        self.lock, self.closing = threading.Lock(), False  # state shared with the worker thread
+        self.rejections = node.Rejections(self.get_logger())
+        self.task, self.episode, self.plan, self.pending_plan, self.history = None, None, None, None, None
+        self.generation, self.latest, self.answered, self.halves = 0, None, set(), {}
+        self.action_pub = self.create_publisher(ActionCommand, "action", qos.COMMAND)
+        self.status_pub = self.create_publisher(PlannerStatus, "planner_status", qos.STATUS)
+        self.imagined_pub = self.create_publisher(VideoPlan, "imagined", qos.STATUS) if self.p.publish_imagined else None
+        self.create_subscription(Task, "task", self.on_task, qos.LATCHED)
+        self.create_subscription(VideoPlan, "video_plan", self.on_video_plan, qos.LATCHED)
+        self.create_subscription(Image, "observation", self.on_image, qos.OBSERVATION)
+        self.create_subscription(Proprioception, "proprio", self.on_proprio, qos.OBSERVATION)
+        self.worker = PlanningWorker(self.make_planner, self.on_result, self.on_error)
+        self.get_logger().info(f"planner {self.p.method} ready (video plan {'needed' if self.needs_video else 'unused'})")
+
+    def make_planner(self, env: str, horizon: int):
+        from gvpwm_ros.planning.factory import make_planner
+
+        return make_planner(self.p.method, env, horizon, world_model=self.p.world_model or None,
+                            idm=self.p.idm or None, ablation=self.p.ablation or None, overrides=self.overrides)
+
+    # --- inputs ------------------------------------------------------------------------------------------
+    def reject(self, what: str, reason: str) -> None:
+        self.rejections(what, reason)
+        self.publish_status(None, {}, solved=False)
+
+    def on_task(self, msg: Task) -> None:
+        try:
+            task = convert.msg_to_task(msg, expected_size=self.p.resolution)
+        except ValueError as exc:
+            return self.reject(f"task {msg.task_id!r}", str(exc))
+        episode = (task.task_id, convert.time_to_ns(msg.header.stamp))  # the same task issued again is a new episode
+        if episode == self.episode:
+            return
+        self.task, self.plan, self.episode = task, None, episode
+        self.get_logger().info(f"task {task.task_id}: {task.env}, T={task.horizon}")
+        pending, self.pending_plan = self.pending_plan, None
+        if pending is not None and pending.task_id == task.task_id:
+            self.on_video_plan(pending)
+        else:
+            self.new_problem()
+
+    def on_video_plan(self, msg: VideoPlan) -> None:
+        if self.task is None or msg.task_id != self.task.task_id:
+            self.pending_plan = msg  # for a task not (yet) received: kept until it arrives
+            return
+        try:
+            frames, stride, _, _ = convert.msg_to_video_plan(msg, expected_size=self.p.resolution)
+            need = self.task.horizon * self.task.frameskip
+            if (len(frames) - 1) * stride != need:
+                raise ValueError(f"{len(frames)} frames {stride} env steps apart span {(len(frames) - 1) * stride} "
+                                 f"env steps; the task needs exactly T x frameskip = {need}")
+            self.plan = temporal_align(frames, stride, self.task.frameskip, self.task.horizon)
+        except ValueError as exc:
+            return self.reject(f"video plan for {msg.task_id!r}", str(exc))
+        self.get_logger().info(f"video plan {msg.source!r} for {msg.task_id}: {len(frames)} frames")
+        self.new_problem()
+
+    def new_problem(self) -> None:
+        """A new task or plan: a fresh history, and (when ready) a new problem for the worker."""
+        with self.lock:
+            self.generation += 1
+            self.history, self.answered = ObservationHistory(self.task.frameskip), set()
+        if self.needs_video and self.plan is None:
+            return
+        problem = PlanningProblem(self.task.goal_image, self.task.horizon, self.plan, self.task.task_id)
+        self.worker.set_problem(ProblemSpec(self.generation, self.task.env, self.task.horizon, problem))
+        if self.latest is not None:
+            self.on_observation(*self.latest)
+
+    def on_image(self, msg: Image) -> None:
+        try:
+            self.pair(msg.header.stamp, "image", msg, convert.msg_to_image(msg, self.p.resolution))
+        except ValueError as exc:
+            self.reject("observation", str(exc))
+
+    def on_proprio(self, msg: Proprioception) -> None:
+        try:
+            self.pair(msg.header.stamp, "proprio", msg, convert.msg_to_proprio(msg))
+        except ValueError as exc:
+            self.reject("proprio", str(exc))
+
+    def pair(self, stamp, kind: str, msg, value) -> None:
+        """Image and proprio of one observation meet here, matched by their header stamp."""
+        key = convert.time_to_ns(stamp)
+        half = self.halves.setdefault(key, {})
+        half[kind] = (msg, value)
+        if len(half) == 2:
+            del self.halves[key]
+            proprio_msg, proprio = half["proprio"]
+            self.latest = (stamp, proprio_msg.task_id, proprio_msg.step_index, half["image"][1].copy(), proprio)
+            self.on_observation(*self.latest)
+        for old in sorted(self.halves)[:-8]:  # halves whose partner never came
+            del self.halves[old]
+
+    def on_observation(self, stamp, task_id: str, step: int, pixels: np.ndarray, proprio: np.ndarray) -> None:
+        key = convert.time_to_ns(stamp)
+        if (self.task is None or task_id != self.task.task_id or self.worker.current_generation() != self.generation
+                or key in self.answered or step >= self.task.horizon):
+            return  # not ready yet (kept as latest), already answered (a re-sent observation), or the final one
+        with self.lock:
+            self.answered.add(key)
+            self.history.add_observation(step, pixels, proprio)
+            job = Job(self.generation, task_id, step, self.history.history(step), stamp)
+        self.worker.submit(job)
+
+    # --- results (worker thread) ------------------------------------------------------------------------
+    def on_result(self, job: Job, result, seconds: float) -> None:
+        actions = np.asarray(result.actions)
+        with self.lock:
+            if job.generation != self.generation or self.closing:
+                return
+            k = self.history.frameskip
+            if actions.shape == (k, 2) and np.all(np.isfinite(actions)):
+                self.history.add_action(job.step, actions)
+        if actions.shape != (k, 2) or not np.all(np.isfinite(actions)):
+            return self.on_error(job, f"planner returned actions of shape {actions.shape}, expected ({k}, 2) "
+                                      "finite", "")
+        now = self.get_clock().now().to_msg()
+        self.action_pub.publish(convert.action_to_msg(actions, job.step, job.task_id, job.observation_stamp, now))
+        info = dict(result.info, solve_time_s=result.info.get("solve_time_s", seconds))
+        self.publish_status(job, info, solved=True)
+        if self.imagined_pub is not None:
+            self.publish_imagined(job)
+
+    def on_error(self, job: Job, message: str, trace: str) -> None:
+        if self.closing:
+            return
+        self.get_logger().error(f"planning step {job.step} of {job.task_id} failed: {message}\n{trace}")
+        self.reject(f"step {job.step} of {job.task_id}", f"planning failed: {message}")
+
+    def publish_status(self, job: Job | None, info: dict, solved: bool) -> None:
+        values = {k: float(np.nan_to_num(info.get(k, 0.0))) for k in (*STATUS_KEYS, "solve_time_s")}
+        status = convert.PlannerStatusData(
+            task_id=job.task_id if job else (self.task.task_id if self.task else ""), step_index=job.step if job else 0,
+            method=self.p.method, iterations=int(info.get("iterations", 0)), rejected_messages=self.rejections.count,
+            last_rejection=self.rejections.last, solved=solved, **values)
+        self.status_pub.publish(convert.planner_status_to_msg(status, self.get_clock().now().to_msg()))
+
+    def publish_imagined(self, job: Job) -> None:
+        planner = self.worker.planner
+        solution, model = getattr(planner, "solution", None), getattr(planner, "world_model", None)
+        if solution is None or not hasattr(model, "decode"):
+            return
+        frames = model.decode(solution["Z"]).cpu().numpy()  # z_{t+1..T} as images
+        self.imagined_pub.publish(convert.video_plan_to_msg(frames, self.task.frameskip, "imagined", job.task_id,
+                                                            self.get_clock().now().to_msg()))
+
+    def close(self) -> None:
+        with self.lock:
+            self.closing = True
+        self.worker.stop(timeout=0.5)
+
+
+if __name__ == "__main__":
+    code = node.run(PlannerNode)
+    if any(t.name == "planning-worker" and t.is_alive() for t in threading.enumerate()):
+        sys.stdout.flush()  # a solve is still running: its result is not wanted, do not wait for it
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)

@@ -1,0 +1,185 @@
+"""sim_node: the Push-T or Wall simulator of the graph.
+
+Publishes task (latched, one per episode), observation + proprio (one per model step, same stamp),
+executed_action and episode_status; executes the commands on action. Lockstep: one model step per command that
+answers the latest observation (others are stale: dropped, counted); the latest observation is re-sent every
+republish_s until answered. Real time: env steps at the env's control rate, the latest command held. A message
+on reset starts the next task. Tasks come from a task set or from a seed (gvpwm_ros.ros.tasks).
+
+    python sim_node/sim_node.py --ros-args -p env:=pusht -p horizon:=25 -p mode:=lockstep
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+from gvpwm_msgs.msg import ActionCommand, EpisodeStatus, Proprioception, Task
+from rclpy.duration import Duration
+from rclpy.node import Node
+from sensor_msgs.msg import Image
+from std_msgs.msg import Empty
+
+from gvpwm_ros.ros import convert, node, qos
+from gvpwm_ros.ros.node_params import SIM_NODE
+from gvpwm_ros.ros.params import declare
+from gvpwm_ros.ros.stepping import Episode
+from gvpwm_ros.ros.tasks import pick_task
+
+MODES = ("lockstep", "realtime")
+
+
+class SimNode(Node):
+    def __init__(self) -> None:
+        super().__init__("sim_node")
+        self.p = declare(self, SIM_NODE)
+        if self.p.mode not in MODES or self.p.env not in convert.ENVS:
+            raise ValueError(f"mode must be one of {MODES} and env one of {convert.ENVS}, got {self.p.mode!r}, "
+                             f"{self.p.env!r}")
+        self.rejections, self.stale, self.held_before = node.Rejections(self.get_logger()), 0, 0
+        self.episode, self.episodes_done, self.finished = None, 0, False
+        self.obs_stamp, self.sent_at, self.wall_start = None, 0.0, 0.0
+        self.task_pub = self.create_publisher(Task, "task", qos.LATCHED)
+        self.image_pub = self.create_publisher(Image, "observation", qos.OBSERVATION)
+        self.proprio_pub = self.create_publisher(Proprioception, "proprio", qos.OBSERVATION)
+        self.executed_pub = self.create_publisher(ActionCommand, "executed_action", qos.STATUS)
+        self.status_pub = self.create_publisher(EpisodeStatus, "episode_status", qos.STATUS)
+        self.create_subscription(ActionCommand, "action", self.on_action, qos.COMMAND)
+        self.create_subscription(Empty, "reset", lambda _: self.next_episode(), qos.COMMAND)
+        self.waiting = True  # for the subscribers, then start_delay_s
+        self.create_timer(0.05, self.on_timer)
+
+    def later(self, delay_s: float, callback) -> None:
+        """Run ``callback`` once, ``delay_s`` from now."""
+        def once() -> None:
+            timer.cancel()
+            self.destroy_timer(timer)
+            callback()
+        timer = self.create_timer(max(delay_s, 1e-3), once)
+
+    def now(self):
+        return self.get_clock().now().to_msg()
+
+    # --- episodes ------------------------------------------------------------------------------------------
+    def start_episode(self) -> None:
+        p = self.p
+        task = pick_task(p.env, p.horizon, self.episodes_done, p.taskset_dir, p.task_index, p.seed)
+        self.held_before += self.episode.held if self.episode is not None else 0
+        self.episode = Episode(task, p.resolution)
+        goal = task.goal_image(p.resolution)
+        data = convert.TaskData(task.task_id, task.env, task.horizon, task.frameskip, goal, task.start_state,
+                                task.layout if task.env == "wall" else None)
+        self.task_pub.publish(convert.task_to_msg(data, self.now()))
+        self.get_logger().info(f"episode {self.episodes_done + 1}: task {task.task_id} ({p.mode})")
+        self.wall_start = time.monotonic()
+        self.publish_observation()
+        if p.mode == "realtime":
+            self.timer = self.create_timer(1.0 / (self.episode.env.metadata["render_fps"] * p.real_time_factor),
+                                           self.on_tick)
+
+    def next_episode(self) -> None:
+        if self.episode is not None and not self.episode.ended:
+            self.end_episode(aborted=True)
+        if self.p.episodes == 0 or self.episodes_done < self.p.episodes:
+            self.start_episode()
+
+    def end_episode(self, aborted: bool = False) -> None:
+        ep, self.episodes_done = self.episode, self.episodes_done + 1
+        if self.p.mode == "realtime":
+            self.destroy_timer(self.timer)
+        sim_s = ep.env_step / ep.env.metadata["render_fps"]
+        rtf = sim_s / max(time.monotonic() - self.wall_start, 1e-9)
+        self.get_logger().info(f"episode {ep.task.task_id} {'aborted' if aborted else 'done'}: success "
+                               f"{bool(ep.info.get('success', False))}, {ep.step} steps, real-time factor {rtf:.2f}")
+        ep.ended = True  # kept until the next episode starts: its status still reports the counters
+        if self.p.episodes and self.episodes_done >= self.p.episodes:
+            self.finished = self.p.exit_when_done
+        elif self.p.auto_reset and not aborted:
+            self.later(0.1, self.start_episode)
+
+    def publish_observation(self) -> None:
+        ep, stamp = self.episode, self.now()
+        obs = ep.observe()
+        self.obs_stamp, self.sent_at = stamp, time.monotonic()
+        self.image_pub.publish(convert.image_to_msg(obs["pixels"], stamp))
+        self.proprio_pub.publish(convert.proprio_to_msg(obs["proprio"], ep.task.task_id, ep.step, stamp))
+        self.publish_status()
+
+    def publish_status(self) -> None:
+        if self.episode is not None:
+            held = self.held_before + self.episode.held
+            status = self.episode.status(self.rejections.count, self.rejections.last, self.stale, held)
+            self.status_pub.publish(convert.episode_status_to_msg(status, self.now()))
+
+    # --- commands --------------------------------------------------------------------------------------------
+    def on_action(self, msg: ActionCommand) -> None:
+        ep = self.episode
+        try:
+            chunk = convert.msg_to_action(msg)
+            if ep is not None and msg.task_id != ep.task.task_id:
+                raise ValueError(f"it is for task {msg.task_id!r}, the running task is {ep.task.task_id!r}")
+            if ep is not None and chunk.shape != (ep.k, 2):
+                raise ValueError(f"chunk of shape {chunk.shape}, expected (frameskip, 2) = ({ep.k}, 2)")
+        except ValueError as exc:
+            self.rejections(f"action command for step {msg.step_index}", str(exc))
+            return self.publish_status()
+        received = self.now()
+        if ep is None or ep.ended or ep.done or not self.fresh(msg):
+            self.stale += 1
+            return self.publish_status()
+        if self.p.mode == "realtime":
+            return ep.accept(chunk)
+        ep.execute(chunk)
+        self.executed_pub.publish(convert.action_to_msg(chunk, msg.step_index, ep.task.task_id, msg.observation_stamp,
+                                                        received))
+        delay = self.p.step_period_s - (time.monotonic() - self.sent_at)
+        if delay > 0:
+            self.later(delay, self.after_step)
+        else:
+            self.after_step()
+
+    def fresh(self, msg: ActionCommand) -> bool:
+        ep = self.episode
+        if self.p.mode == "lockstep":
+            return msg.step_index == ep.step and msg.observation_stamp == self.obs_stamp
+        return 0 <= ep.step - msg.step_index <= self.p.stale_steps
+
+    def after_step(self) -> None:
+        self.publish_observation()  # after the last step too: the bag then holds the final frame
+        if self.episode.done:
+            self.end_episode()
+
+    def on_tick(self) -> None:
+        """Real time: catch up with the wall clock, one env step at a time."""
+        ep = self.episode
+        target = int((time.monotonic() - self.wall_start) * self.p.real_time_factor * ep.env.metadata["render_fps"])
+        while ep is self.episode and ep.env_step < target and not ep.done:
+            if ep.tick():
+                stamp = self.obs_stamp
+                self.executed_pub.publish(convert.action_to_msg(ep.take_executed(), ep.step - 1, ep.task.task_id,
+                                                                stamp, self.now()))
+                self.after_step()
+
+    def close(self) -> None:
+        """Before exiting on exit_when_done: wait until the subscribers have the last messages."""
+        if self.context.ok():
+            for publisher in (self.image_pub, self.proprio_pub, self.executed_pub, self.status_pub):
+                publisher.wait_for_all_acked(Duration(seconds=2.0))
+
+    def on_timer(self) -> None:
+        """Start once the subscribers are there; lockstep: re-send the latest observation while none answers it."""
+        if self.waiting and self.image_pub.get_subscription_count() >= self.p.wait_for_subscribers:
+            self.waiting = False
+            self.later(self.p.start_delay_s, self.start_episode)
+        ep = self.episode
+        if (self.p.mode == "lockstep" and ep is not None and not ep.ended and not ep.done and self.obs_stamp is not None
+                and time.monotonic() - self.sent_at > self.p.republish_s):
+            stamp, self.sent_at = self.obs_stamp, time.monotonic()
+            obs = ep.observe()
+            self.image_pub.publish(convert.image_to_msg(obs["pixels"], stamp))
+            self.proprio_pub.publish(convert.proprio_to_msg(obs["proprio"], ep.task.task_id, ep.step, stamp))
+
+
+if __name__ == "__main__":
+    sys.exit(node.run(SimNode))

@@ -1,0 +1,376 @@
+"""The node graph end to end: sim_node, video_node, planner_node and the recorder as separate processes.
+
+Each test runs its own processes with LOCALHOST discovery and a fresh ROS_DOMAIN_ID (the ros_env fixture); the test
+itself joins the graph through an in-process ``Probe`` (its own rclpy context on the same domain, no signal
+handlers). The task is a 3-step Push-T task made for the test and the world model a small random one (the
+shipped checkpoint is not needed): what is checked is the plumbing, not the planner's skill.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import yaml
+
+from gvpwm_ros.ros.graph import TOPICS
+
+REPO = Path(__file__).resolve().parents[1]
+OVERRIDES = {"I_alm": 2, "O_alm": 2, "C": 8}  # a cheap GVP-WM; deterministic like the paper's
+HORIZON = 3
+GVPWM = [sys.executable, "-c", "import sys; from gvpwm_ros.cli import main; sys.exit(main())"]  # the gvpwm command
+
+
+# --- fixtures: a task set and a world model of the test's own -------------------------------------------------
+@pytest.fixture(scope="module")
+def assets(tmp_path_factory):
+    """(taskset folder, world-model checkpoint): one 3-step Push-T task and a small random world model."""
+    from gvpwm_ros.data.tasks import make_taskset, save_taskset, taskset_path
+    from gvpwm_ros.world_model.config import WorldModelConfig
+    from gvpwm_ros.world_model.model import WorldModel, save_checkpoint
+
+    folder = tmp_path_factory.mktemp("ros_assets")
+    save_taskset(make_taskset("pusht", HORIZON, n=1, progress=False), taskset_path("pusht", HORIZON, folder))
+    torch.manual_seed(0)
+    model = WorldModel(WorldModelConfig(resolution=64, keypoints=4, encoder_channels=16, hidden=32, layers=1))
+    with torch.no_grad():  # the predictor's output layer starts at zero: perturb it, or every action is 0
+        for p in model.predictor.parameters():
+            p.add_(0.1 * torch.randn_like(p))
+    save_checkpoint(model, folder / "wm.pt")
+    return folder, folder / "wm.pt"
+
+
+def node_params(assets, **changes) -> dict:
+    folder, checkpoint = assets
+    params = {
+        "sim_node": {"env": "pusht", "horizon": HORIZON, "taskset_dir": str(folder), "start_delay_s": 0.5},
+        "video_node": {"source": "oracle", "taskset_dir": str(folder)},
+        "planner_node": {"method": "gvpwm", "world_model": str(checkpoint), "planner_overrides": OVERRIDES},
+    }
+    for name, values in changes.items():
+        params[name].update(values)
+    return params
+
+
+# --- processes ---------------------------------------------------------------------------------------------------
+def start_node(name: str, params: dict, env: dict, log: Path) -> subprocess.Popen:
+    """One node as its own process, parameters given as a ROS parameter file (as gvpwm launch does)."""
+    from gvpwm_ros.ros.params import validate
+    from gvpwm_ros.ros.node_params import NODES
+
+    params_file = log.with_suffix(".yaml")
+    params_file.write_text(yaml.safe_dump({"/**": {"ros__parameters": validate(name, NODES[name], params)}}))
+    return subprocess.Popen([sys.executable, str(REPO / name / f"{name}.py"), "--ros-args", "--params-file",
+                             str(params_file)], env=env, stdout=log.open("w"), stderr=subprocess.STDOUT)
+
+
+def stop(process: subprocess.Popen, timeout: float = 10.0) -> int:
+    if process.poll() is None:
+        process.send_signal(signal.SIGINT)
+        try:
+            process.wait(timeout)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+            pytest.fail(f"process {process.args[1]} did not exit within {timeout} s of SIGINT")
+    return process.returncode
+
+
+class Probe:
+    """The test's own participant in the graph: records what arrives, publishes what the test sends."""
+
+    def __init__(self, env: dict, monkeypatch) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        for key in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_LOG_DIR"):
+            monkeypatch.setenv(key, env[key])
+        monkeypatch.delenv("ROS_LOCALHOST_ONLY", raising=False)
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=int(env["ROS_DOMAIN_ID"]))
+        self.node = rclpy.create_node(f"probe_{os.getpid()}", context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.received: dict[str, list] = {}
+        self.publishers: dict[str, object] = {}
+
+    def listen(self, *names: str) -> None:
+        from gvpwm_ros.ros.graph import message_class, qos_profile
+
+        for name in names:
+            self.received[name] = []
+            topic = TOPICS[name]
+            self.node.create_subscription(message_class(topic.type), name, self.received[name].append,
+                                          qos_profile(topic))
+
+    def advertise(self, name: str, msg_type) -> None:
+        from gvpwm_ros.ros.graph import qos_profile
+
+        if name not in self.publishers:
+            self.publishers[name] = self.node.create_publisher(msg_type, name, qos_profile(TOPICS[name]))
+
+    def publish(self, name: str, msg) -> None:
+        self.advertise(name, type(msg))
+        self.publishers[name].publish(msg)
+
+    def spin_until(self, condition, timeout: float, what: str, processes=()) -> None:
+        deadline = time.monotonic() + timeout
+        while not condition():
+            for p in processes:
+                assert p.poll() is None, f"{p.args[1]} exited with {p.returncode} while waiting for {what}"
+            if time.monotonic() > deadline:
+                pytest.fail(f"timed out after {timeout} s waiting for {what}")
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def now(self):
+        return self.node.get_clock().now().to_msg()
+
+    def close(self) -> None:
+        self.node.destroy_node()
+        self.context.try_shutdown()
+
+
+@pytest.fixture
+def probe(ros_env, monkeypatch):
+    p = Probe(ros_env, monkeypatch)
+    yield p
+    p.close()
+
+
+def reference_episode(assets):
+    """run_episode of the test's task with the same planner configuration, in this process (1 torch thread, as
+    planner_node runs by default: float results of a solve depend on the thread count)."""
+    from gvpwm_ros.data.tasks import load_taskset
+    from gvpwm_ros.eval.episode import run_episode
+    from gvpwm_ros.planning.factory import make_planner
+
+    folder, checkpoint = assets
+    task = load_taskset("pusht", HORIZON, folder)[0][0]
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        planner = make_planner("gvpwm", "pusht", HORIZON, world_model=str(checkpoint), overrides=OVERRIDES)
+        return task, run_episode(task, planner, source="oracle", resolution=64)
+    finally:
+        torch.set_num_threads(threads)
+
+
+# --- the tests -----------------------------------------------------------------------------------------------------
+def test_lockstep_episode_matches_the_in_process_evaluation(assets, ros_env, tmp_path):
+    """gvpwm launch (three nodes + recorder) runs one lockstep episode; the bag has every topic, decodes with both
+    readers, an action answers every observation, and the executed actions and the success are run_episode's."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    from gvpwm_ros.ros.analyze import analyze, episodes, read_bag
+
+    params = node_params(assets, sim_node={"exit_when_done": True}, planner_node={"publish_imagined": True})
+    config = tmp_path / "graph.yaml"
+    config.write_text(yaml.safe_dump({"launch": {"domain_id": int(ros_env["ROS_DOMAIN_ID"])}, "nodes": params}))
+    bag = tmp_path / "bag"
+    t0 = time.monotonic()
+    run = subprocess.run([*GVPWM, "launch", str(config), "--record", str(bag)],
+                         env=ros_env, capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stdout + run.stderr
+    for name in ("recorder", "sim_node", "video_node", "planner_node"):
+        assert f"[{name}] " in run.stdout, f"no prefixed output of {name}:\n{run.stdout}"
+    launch_s = time.monotonic() - t0
+
+    topics = read_bag(bag)
+    assert set(TOPICS) <= set(topics), f"bag lacks topics {set(TOPICS) - set(topics)}"
+    assert all(topics[name] for name in TOPICS if name != "reset"), {k: len(v) for k, v in topics.items()}
+    with open(next(bag.glob("*.mcap")), "rb") as f:  # the standard MCAP reader with its ROS 2 decoder
+        decoded = sum(1 for _ in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages())
+    assert decoded == sum(len(v) for v in topics.values())
+
+    stamps = {}
+    for _, m in topics["proprio"]:
+        stamps.setdefault(m.step_index, (m.header.stamp.sec, m.header.stamp.nanosec))
+    answered = {(m.observation_stamp.sec, m.observation_stamp.nanosec) for _, m in topics["action"]}
+    assert sorted(stamps) == list(range(HORIZON + 1))
+    assert all(stamps[i] in answered for i in range(HORIZON)), "an observation went unanswered"
+
+    record = episodes(topics)[0]
+    task, reference = reference_episode(assets)
+    expected = np.asarray(reference["actions"], dtype=np.float32)  # the planner's own float32 output
+    assert np.abs(expected).max() > 0.01  # a test of something: the actions are not all zero
+    np.testing.assert_array_equal(record.actions, expected)
+    assert record.status.done and record.status.success == reference["success"]
+    assert record.status.position_error == pytest.approx(reference["position_error"], rel=1e-6)
+
+    result = analyze(bag, tmp_path / "analysis")
+    summary = result["episodes"][0]
+    assert summary["success"] == reference["success"] and summary["steps_executed"] == HORIZON
+    assert Path(summary["plot"]).stat().st_size > 0 and Path(summary["video"]).stat().st_size > 0
+    print(f"lockstep episode via gvpwm launch: {launch_s:.1f} s; latency p50 {summary['latency_s'].get('p50')}")
+
+
+def _task_msg(task, probe):
+    from gvpwm_ros.ros import convert
+
+    data = convert.TaskData(task.task_id, task.env, task.horizon, task.frameskip, task.goal_image(64), task.start_state)
+    return convert.task_to_msg(data, probe.now())
+
+
+def _wait_matched(probe, name: str, count: int, processes) -> None:
+    probe.spin_until(lambda: probe.publishers[name].get_subscription_count() >= count, 30,
+                     f"{count} subscriber(s) of {name}", processes)
+
+
+def test_a_camera_publisher_without_sim_node_drives_the_planner(assets, ros_env, tmp_path, probe):
+    """The swap for a real camera: the test publishes the task, a replay of its frames and the proprioception;
+    video_node makes the plan (after refusing a task for an unknown env), planner_node answers every frame."""
+    from gvpwm_ros.data.tasks import load_taskset
+    from gvpwm_ros.ros import convert
+
+    params = node_params(assets)
+    processes = [start_node(n, params[n], ros_env, tmp_path / f"{n}.log") for n in ("planner_node", "video_node")]
+    try:
+        task = load_taskset("pusht", HORIZON, assets[0])[0][0]
+        frames, states = task.replay(64)
+        probe.listen("action", "video_plan")
+        bad = _task_msg(task, probe)
+        bad.task_id, bad.env = "maze_T3_1", "maze"
+        probe.advertise("task", type(bad))
+        _wait_matched(probe, "task", 2, processes)
+        probe.publish("task", bad)  # both nodes must refuse it and go on
+        logs = [tmp_path / "video_node.log", tmp_path / "planner_node.log"]
+        probe.spin_until(lambda: all("rejected task 'maze_T3_1'" in log.read_text() for log in logs), 30,
+                         "both nodes to reject the task (the latched topic keeps only the latest: wait)", processes)
+        probe.publish("task", _task_msg(task, probe))
+        k = task.frameskip
+        for step in range(HORIZON):
+            stamp, state = probe.now(), states[step * k]
+            proprio = np.array([state[0], state[1], state[5], state[6]], dtype=np.float32)  # Push-T observe()
+            probe.publish("observation", convert.image_to_msg(frames[step * k], stamp))
+            probe.publish("proprio", convert.proprio_to_msg(proprio, task.task_id, step, stamp))
+            probe.spin_until(lambda: any(m.observation_stamp == stamp for m in probe.received["action"]), 60,
+                             f"the action answering frame {step}", processes)
+        steps = [m.step_index for m in probe.received["action"]]
+        assert steps == list(range(HORIZON)), steps
+        assert all(m.task_id == task.task_id and m.num_actions == k for m in probe.received["action"])
+        assert [m.task_id for m in probe.received["video_plan"]][-1] == task.task_id
+    finally:
+        codes = [stop(p) for p in processes]
+    assert codes == [0, 0]
+
+
+def test_bad_messages_are_rejected_counted_and_the_nodes_go_on(assets, ros_env, tmp_path, probe):
+    from gvpwm_ros.data.tasks import load_taskset
+    from gvpwm_ros.ros import convert
+    from gvpwm_ros.video import make_video_plan
+    from gvpwm_ros.ros.graph import message_class
+
+    params = node_params(assets, sim_node={"wait_for_subscribers": 0, "start_delay_s": 0.0})
+    processes = [start_node(n, params[n], ros_env, tmp_path / f"{n}.log") for n in ("sim_node", "planner_node")]
+    try:
+        probe.listen("task", "proprio", "episode_status", "planner_status", "executed_action")
+        probe.spin_until(lambda: probe.received["task"] and probe.received["proprio"], 30, "the first observation",
+                         processes)
+        task_id, obs = probe.received["task"][0].task_id, probe.received["proprio"][0]
+        good = convert.action_to_msg(np.zeros((5, 2)), 0, task_id, obs.header.stamp, probe.now())
+        frames = np.zeros((HORIZON * 5 + 1, 64, 64, 3), np.uint8)
+        Image, VideoPlan = message_class("sensor_msgs/msg/Image"), message_class("gvpwm_msgs/msg/VideoPlan")
+        # to sim_node: NaN, wrong chunk size, another task, a length that does not match -> rejected; a step
+        # that is not the latest observation's -> stale
+        nan = convert.action_to_msg(np.zeros((5, 2)), 0, task_id, obs.header.stamp)
+        nan.actions[3] = float("nan")
+        short = convert.action_to_msg(np.zeros((3, 2)), 0, task_id, obs.header.stamp)
+        other = convert.action_to_msg(np.zeros((5, 2)), 0, "pusht_T3_1", obs.header.stamp)
+        mismatch = convert.action_to_msg(np.zeros((5, 2)), 0, task_id, obs.header.stamp)
+        mismatch.num_actions = 4
+        stale = convert.action_to_msg(np.zeros((5, 2)), 1, task_id, obs.header.stamp)
+        # to planner_node: wrong size, wrong encoding, NaN proprioception, an empty plan, a plan of the wrong
+        # length, a task for an unknown env
+        small = convert.image_to_msg(np.zeros((32, 32, 3), np.uint8), probe.now())
+        mono = Image(header=small.header, height=64, width=64, encoding="mono8", step=64, data=bytes(64 * 64))
+        nan_proprio = convert.proprio_to_msg(np.zeros(4), task_id, 0, probe.now())
+        nan_proprio.values[1] = float("nan")
+        empty = VideoPlan(task_id=task_id, source="oracle", frame_stride=1, frames=[])
+        wrong_length = convert.video_plan_to_msg(frames[:-5], 1, "oracle", task_id)
+        unknown_env = convert.task_to_msg(convert.TaskData("maze_T3_1", "pusht", HORIZON, 5, frames[0]))
+        unknown_env.env = "maze"
+        to_sim = [nan, short, other, mismatch]
+        to_planner = [("observation", small), ("observation", mono), ("proprio", nan_proprio), ("video_plan", empty),
+                      ("video_plan", wrong_length), ("task", unknown_env)]
+        for name, msg in [("action", good), *to_planner]:
+            probe.advertise(name, type(msg))
+        for name, count in (("action", 1), ("observation", 1), ("proprio", 2), ("video_plan", 1), ("task", 2)):
+            _wait_matched(probe, name, count, processes)
+
+        def last(topic, field):
+            return getattr(probe.received[topic][-1], field) if probe.received[topic] else 0
+
+        for n, msg in enumerate(to_sim, 1):
+            probe.publish("action", msg)
+            probe.spin_until(lambda: last("episode_status", "rejected_messages") == n, 30,
+                             f"sim_node to reject command {n}", processes)
+        probe.publish("action", stale)
+        probe.spin_until(lambda: last("episode_status", "stale_commands") == 1, 30, "a stale command", processes)
+        for n, (name, msg) in enumerate(to_planner, 1):  # one at a time: latched topics keep only the latest
+            probe.publish(name, msg)
+            probe.spin_until(lambda: last("planner_status", "rejected_messages") == n, 30,
+                             f"planner_node to reject {name} message {n}", processes)
+        reasons = probe.received["planner_status"][-1].last_rejection
+        assert "task 'maze_T3_1'" in reasons and "env must be one of" in reasons
+
+        probe.publish("action", good)  # sim_node goes on: it executes step 0
+        probe.spin_until(lambda: [m.step_index for m in probe.received["executed_action"]] == [0], 30,
+                         "step 0 executed", processes)
+        task = load_taskset("pusht", HORIZON, assets[0])[0][0]
+        plan = make_video_plan(task, "oracle", 64, 5)
+        probe.publish("video_plan", convert.video_plan_to_msg(plan.raw_frames, 1, "oracle", task_id, probe.now()))
+        probe.spin_until(lambda: len(probe.received["executed_action"]) >= 2, 60,  # and planner_node plans again
+                         "planner_node to drive step 1", processes)
+    finally:
+        codes = [stop(p) for p in processes]
+    assert codes == [0, 0]
+
+
+def test_planner_killed_and_restarted_mid_episode_the_episode_ends(assets, ros_env, tmp_path, probe):
+    params = node_params(assets, sim_node={"step_period_s": 1.0, "exit_when_done": True, "wait_for_subscribers": 2})
+    processes = {n: start_node(n, params[n], ros_env, tmp_path / f"{n}.log") for n in ("sim_node", "video_node",
+                                                                                       "planner_node")}
+    try:
+        probe.listen("executed_action", "episode_status", "observation")  # the 2nd observation subscriber
+        probe.spin_until(lambda: probe.received["executed_action"], 60, "step 0 executed", processes.values())
+        processes["planner_node"].kill()  # SIGKILL: no goodbye
+        processes["planner_node"].wait()
+        assert [m.step_index for m in probe.received["executed_action"]] == [0]
+        processes["planner_node"] = start_node("planner_node", params["planner_node"], ros_env,
+                                               tmp_path / "planner_node_2.log")
+        probe.spin_until(lambda: any(m.done for m in probe.received["episode_status"]), 90, "the episode's end",
+                         [processes["video_node"], processes["planner_node"]])
+        assert [m.step_index for m in probe.received["executed_action"]] == list(range(HORIZON))
+        assert processes["sim_node"].wait(timeout=15) == 0  # exit_when_done
+    finally:
+        codes = {n: stop(p) for n, p in processes.items()}
+    assert codes == {"sim_node": 0, "video_node": 0, "planner_node": 0}
+
+
+def test_realtime_mode_runs_on_the_simulator_clock(assets, ros_env, tmp_path, probe):
+    """Real time: physics at 10 env steps per second whatever the planner does; every model step's executed
+    actions are published; the episode ends on time."""
+    params = node_params(assets, sim_node={"mode": "realtime", "exit_when_done": True, "wait_for_subscribers": 2})
+    processes = [start_node(n, params[n], ros_env, tmp_path / f"{n}.log") for n in ("sim_node", "video_node",
+                                                                                     "planner_node")]
+    try:
+        probe.listen("executed_action", "episode_status", "proprio", "observation")  # the 2nd observation subscriber
+        probe.spin_until(lambda: any(m.done for m in probe.received["episode_status"]), 90, "the episode's end",
+                         processes[1:])
+        executed = probe.received["executed_action"]
+        assert [m.step_index for m in executed] == list(range(HORIZON))
+        first = probe.received["proprio"][0].header.stamp
+        wall = (executed[-1].header.stamp.sec - first.sec) + (executed[-1].header.stamp.nanosec - first.nanosec) / 1e9
+        assert 0.7 < HORIZON * 5 / 10 / wall < 1.3, f"real-time factor {HORIZON * 0.5 / wall:.2f}"
+        assert processes[0].wait(timeout=15) == 0
+    finally:
+        codes = [stop(p) for p in processes]
+    assert codes == [0, 0, 0]

@@ -1,0 +1,174 @@
+"""The node graph's machinery without ROS processes: parameters, launch configurations, the planner's history and
+worker thread, and sim_node's stepping."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from gvpwm_ros.planning.base import History, PlanResult
+from gvpwm_ros.ros.launch import CONFIG_DIR, parse_config
+from gvpwm_ros.ros.node_params import NODES, PLANNER_NODE, SIM_NODE
+from gvpwm_ros.ros.params import validate
+from gvpwm_ros.ros.planning_worker import Job, ObservationHistory, PlanningWorker, ProblemSpec, method_uses_video
+
+
+# --- parameters and configurations -----------------------------------------------------------------------------
+def test_every_parameter_has_a_default_and_a_description():
+    for name, spec in NODES.items():
+        assert len({p.name for p in spec}) == len(spec), name
+        for p in spec:
+            assert isinstance(p.default, (bool, int, float, str)) and len(p.description) > 15, (name, p.name)
+
+
+def test_validate_coerces_and_names_unknown_parameters():
+    values = validate("planner_node", PLANNER_NODE, {"planner_overrides": {"C": 8}, "torch_threads": 2})
+    assert values == {"planner_overrides": '{"C": 8}', "torch_threads": 2}
+    assert validate("sim_node", SIM_NODE, {"republish_s": 2})["republish_s"] == 2.0  # int for a float is fine
+    with pytest.raises(ValueError, match=r"unknown parameter\(s\) horizn; sim_node has: .*horizon"):
+        validate("sim_node", SIM_NODE, {"horizn": 25})
+    with pytest.raises(ValueError, match="sim_node.horizon must be a int"):
+        validate("sim_node", SIM_NODE, {"horizon": "25"})
+    with pytest.raises(ValueError, match="sim_node.exit_when_done must be a bool"):
+        validate("sim_node", SIM_NODE, {"exit_when_done": 1})
+
+
+@pytest.mark.parametrize("text, match", [
+    ("nodes: {sim_node: {horizn: 3}}", r"unknown parameter\(s\) horizn"),
+    ("nodes: {camera_node: {}}", "unknown node 'camera_node'"),
+    ("nodes: {sim_node: {}}\nlaunch: {domain: 3}", r"unknown launch key\(s\) \['domain'\]"),
+    ("nodes: {sim_node: {}}\nlaunch: {domain_id: 300}", "domain_id must be in 0..101"),
+    ("nodes: {sim_node: {}}\nlaunch: {namespace: 5}", "launch.namespace must be a str"),
+    ("launch: {}", "'nodes' must map node names"),
+    ("node: {}", r"unknown top-level key\(s\) \['node'\]"),
+])
+def test_launch_configurations_are_checked_before_anything_starts(text, match):
+    with pytest.raises(ValueError, match=match):
+        parse_config(text)
+
+
+@pytest.mark.parametrize("path", sorted(CONFIG_DIR.glob("*.yaml")), ids=lambda p: p.stem)
+def test_shipped_configurations_are_valid(path):
+    config = parse_config(path.read_text(), str(path))
+    assert "sim_node" in config.nodes and "planner_node" in config.nodes
+
+
+# --- planner_node's history and worker -------------------------------------------------------------------------
+def _obs(step: int) -> tuple[np.ndarray, np.ndarray]:
+    return np.full((8, 8, 3), step, np.uint8), np.array([step, 0.0, 0.0, 0.0])
+
+
+def test_history_is_what_run_episode_gives_the_planner():
+    """run_episode: pixels[-3:], proprio[-3:], actions[-2:] (none at the first step)."""
+    history, pixels, actions = ObservationHistory(frameskip=5), [], []
+    for step in range(6):
+        history.add_observation(step, *_obs(step))
+        pixels.append(_obs(step)[0])
+        h = history.history(step)
+        expected_actions = np.stack(actions[-2:]) if len(pixels) > 1 else np.zeros((0, 5, 2))
+        np.testing.assert_array_equal(h.pixels, np.stack(pixels[-3:]))
+        np.testing.assert_array_equal(h.actions, expected_actions)
+        chunk = np.full((5, 2), step / 10)
+        history.add_action(step, chunk)
+        actions.append(chunk)
+    assert len(history.pixels) <= 4  # old steps are forgotten
+
+
+def test_history_after_a_restart_starts_at_the_first_observation_seen():
+    history = ObservationHistory(frameskip=5)
+    history.add_observation(7, *_obs(7))
+    assert history.history(7).pixels.shape == (1, 8, 8, 3)
+    history.add_action(7, np.zeros((5, 2)))
+    history.add_observation(8, *_obs(8))
+    assert len(history.history(8).pixels) == 2
+
+
+class SlowPlanner:
+    def __init__(self):
+        self.resets, self.release = [], threading.Event()
+
+    def reset(self, problem):
+        self.resets.append(problem)
+
+    def plan(self, history, step):
+        self.release.wait(5)
+        if step == 99:
+            raise RuntimeError("boom")
+        return PlanResult(np.full((5, 2), step, float), {"iterations": 1})
+
+
+def _wait(condition, timeout=5.0):
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, "timed out"
+        time.sleep(0.01)
+
+
+def test_worker_drops_results_of_an_older_problem_and_reports_errors():
+    planner, results, errors = SlowPlanner(), [], []
+    worker = PlanningWorker(lambda env, T: planner, lambda job, r, s: results.append((job.step, r)),
+                            lambda job, msg, tb: errors.append(msg))
+    history = History(np.zeros((1, 8, 8, 3), np.uint8), np.zeros((1, 4)), np.zeros((0, 5, 2)))
+    try:
+        worker.set_problem(ProblemSpec(1, "pusht", 3, problem="p1"))
+        worker.submit(Job(1, "t", 0, history, None))
+        _wait(lambda: worker.busy)
+        worker.set_problem(ProblemSpec(2, "pusht", 3, problem="p2"))  # a new plan while step 0 is solving
+        worker.submit(Job(2, "t", 1, history, None))
+        planner.release.set()
+        _wait(lambda: results)
+        _wait(lambda: not worker.busy)
+        assert [step for step, _ in results] == [1]  # step 0's result was for problem 1: dropped
+        assert planner.resets == ["p1", "p2"]
+        worker.submit(Job(2, "t", 99, history, None))
+        _wait(lambda: errors)
+        assert errors == ["RuntimeError: boom"]
+    finally:
+        assert worker.stop(timeout=5)
+
+
+def test_which_configurations_need_the_video_plan():
+    assert method_uses_video("gvpwm")
+    assert not method_uses_video("gvpwm", "no_video_guidance")
+    assert method_uses_video("unipi") and not method_uses_video("mpc_cem")
+
+
+# --- sim_node's stepping ---------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def task():
+    from gvpwm_ros.data.tasks import load_taskset
+
+    return load_taskset("pusht", 25)[0][0]
+
+
+def test_lockstep_executes_the_commands_float32_actions(task):
+    from gvpwm_ros.ros.stepping import Episode
+
+    episode, env = Episode(task, 64), task.make_env(64)
+    chunk = task.actions[:5].astype(np.float32)
+    episode.execute(chunk)
+    for a in chunk.astype(np.float64):
+        env.step(a)
+    np.testing.assert_array_equal(episode.env.get_state(), env.get_state())
+    assert (episode.step, episode.env_step, episode.done) == (1, 5, False)
+
+
+def test_realtime_holds_the_latest_commands_last_action(task):
+    from gvpwm_ros.ros.stepping import Episode
+
+    episode = Episode(task, 64)
+    assert episode.tick() is False and episode.held == 1  # no command yet: stand still, counted as held
+    chunk = np.arange(10, dtype=np.float64).reshape(5, 2) / 10
+    episode.accept(chunk)
+    for _ in range(4):
+        episode.tick()
+    assert episode.step == 1  # 5 env steps: one model step
+    executed = episode.take_executed()
+    np.testing.assert_array_equal(executed, np.vstack([[0, 0], chunk[:4]]))
+    for _ in range(3):
+        episode.tick()
+    np.testing.assert_array_equal(np.stack(episode.executed), [chunk[4], chunk[4], chunk[4]])
+    assert episode.held == 3
