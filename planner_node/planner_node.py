@@ -22,9 +22,8 @@ from gvpwm_ros.planning.base import PlanningProblem
 from gvpwm_ros.ros import convert, node, qos
 from gvpwm_ros.ros.node_params import PLANNER_NODE
 from gvpwm_ros.ros.params import declare
-from gvpwm_ros.ros.planning_worker import (Job, ObservationHistory, PlanningWorker, ProblemSpec, method_uses_video,
-                                           parse_overrides)
-from gvpwm_ros.video.align import temporal_align
+from gvpwm_ros.ros.planning_worker import (Job, ObservationHistory, PlanningWorker, ProblemSpec, StampPairs,
+                                           align_plan, imagined_frames, method_uses_video, parse_overrides)
 
 STATUS_KEYS = ("cost_total", "cost_video", "cost_goal", "cost_action", "dynamics_violation")
 
@@ -42,7 +41,7 @@ class PlannerNode(Node):
         self.lock, self.closing = threading.Lock(), False  # state shared with the worker thread
         self.rejections = node.Rejections(self.get_logger())
         self.task, self.episode, self.plan, self.pending_plan, self.history = None, None, None, None, None
-        self.generation, self.latest, self.answered, self.halves = 0, None, set(), {}
+        self.generation, self.latest, self.answered, self.pairs = 0, None, set(), StampPairs()
         self.action_pub = self.create_publisher(ActionCommand, "action", qos.COMMAND)
         self.status_pub = self.create_publisher(PlannerStatus, "planner_status", qos.STATUS)
         self.imagined_pub = self.create_publisher(VideoPlan, "imagined", qos.STATUS) if self.p.publish_imagined else None
@@ -86,11 +85,7 @@ class PlannerNode(Node):
             return
         try:
             frames, stride, _, _ = convert.msg_to_video_plan(msg, expected_size=self.p.resolution)
-            need = self.task.horizon * self.task.frameskip
-            if (len(frames) - 1) * stride != need:
-                raise ValueError(f"{len(frames)} frames {stride} env steps apart span {(len(frames) - 1) * stride} "
-                                 f"env steps; the task needs exactly T x frameskip = {need}")
-            self.plan = temporal_align(frames, stride, self.task.frameskip, self.task.horizon)
+            self.plan = align_plan(frames, stride, self.task.horizon, self.task.frameskip)
         except ValueError as exc:
             return self.reject(f"video plan for {msg.task_id!r}", str(exc))
         self.get_logger().info(f"video plan {msg.source!r} for {msg.task_id}: {len(frames)} frames")
@@ -110,28 +105,22 @@ class PlannerNode(Node):
 
     def on_image(self, msg: Image) -> None:
         try:
-            self.pair(msg.header.stamp, "image", msg, convert.msg_to_image(msg, self.p.resolution))
+            self.pair(msg, "image", convert.msg_to_image(msg, self.p.resolution).copy())
         except ValueError as exc:
             self.reject("observation", str(exc))
 
     def on_proprio(self, msg: Proprioception) -> None:
         try:
-            self.pair(msg.header.stamp, "proprio", msg, convert.msg_to_proprio(msg))
+            self.pair(msg, "proprio", (msg.task_id, msg.step_index, convert.msg_to_proprio(msg)))
         except ValueError as exc:
             self.reject("proprio", str(exc))
 
-    def pair(self, stamp, kind: str, msg, value) -> None:
-        """Image and proprio of one observation meet here, matched by their header stamp."""
-        key = convert.time_to_ns(stamp)
-        half = self.halves.setdefault(key, {})
-        half[kind] = (msg, value)
-        if len(half) == 2:
-            del self.halves[key]
-            proprio_msg, proprio = half["proprio"]
-            self.latest = (stamp, proprio_msg.task_id, proprio_msg.step_index, half["image"][1].copy(), proprio)
+    def pair(self, msg, kind: str, value) -> None:
+        pair = self.pairs.add(convert.time_to_ns(msg.header.stamp), kind, value)
+        if pair is not None:
+            task_id, step, proprio = pair["proprio"]
+            self.latest = (msg.header.stamp, task_id, step, pair["image"], proprio)
             self.on_observation(*self.latest)
-        for old in sorted(self.halves)[:-8]:  # halves whose partner never came
-            del self.halves[old]
 
     def on_observation(self, stamp, task_id: str, step: int, pixels: np.ndarray, proprio: np.ndarray) -> None:
         key = convert.time_to_ns(stamp)
@@ -161,10 +150,14 @@ class PlannerNode(Node):
         info = dict(result.info, solve_time_s=result.info.get("solve_time_s", seconds))
         self.publish_status(job, info, solved=True)
         if self.imagined_pub is not None:
-            self.publish_imagined(job)
+            self.publish_imagined(job)  # in this thread, before the next solve changes the solution
 
-    def on_error(self, job: Job, message: str, trace: str) -> None:
+    def on_error(self, job: Job | None, message: str, trace: str, fatal: bool = False) -> None:
         if self.closing:
+            return
+        if fatal:  # no planner for the task (e.g. a missing checkpoint): nothing this node can do, exit
+            self.get_logger().fatal(message)
+            self.exit_code, self.finished = 2, True
             return
         self.get_logger().error(f"planning step {job.step} of {job.task_id} failed: {message}\n{trace}")
         self.reject(f"step {job.step} of {job.task_id}", f"planning failed: {message}")
@@ -178,13 +171,10 @@ class PlannerNode(Node):
         self.status_pub.publish(convert.planner_status_to_msg(status, self.get_clock().now().to_msg()))
 
     def publish_imagined(self, job: Job) -> None:
-        planner = self.worker.planner
-        solution, model = getattr(planner, "solution", None), getattr(planner, "world_model", None)
-        if solution is None or not hasattr(model, "decode"):
-            return
-        frames = model.decode(solution["Z"]).cpu().numpy()  # z_{t+1..T} as images
-        self.imagined_pub.publish(convert.video_plan_to_msg(frames, self.task.frameskip, "imagined", job.task_id,
-                                                            self.get_clock().now().to_msg()))
+        frames = imagined_frames(self.worker.planner)
+        if frames is not None:
+            self.imagined_pub.publish(convert.video_plan_to_msg(frames, self.task.frameskip, "imagined", job.task_id,
+                                                                self.get_clock().now().to_msg()))
 
     def close(self) -> None:
         with self.lock:

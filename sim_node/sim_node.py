@@ -15,6 +15,7 @@ import sys
 import time
 
 import numpy as np
+from builtin_interfaces.msg import Time
 from gvpwm_msgs.msg import ActionCommand, EpisodeStatus, Proprioception, Task
 from rclpy.duration import Duration
 from rclpy.node import Node
@@ -129,7 +130,7 @@ class SimNode(Node):
             self.stale += 1
             return self.publish_status()
         if self.p.mode == "realtime":
-            return ep.accept(chunk)
+            return ep.accept(chunk, (msg.observation_stamp, received))
         ep.execute(chunk)
         self.executed_pub.publish(convert.action_to_msg(chunk, msg.step_index, ep.task.task_id, msg.observation_stamp,
                                                         received))
@@ -155,10 +156,10 @@ class SimNode(Node):
         ep = self.episode
         target = int((time.monotonic() - self.wall_start) * self.p.real_time_factor * ep.env.metadata["render_fps"])
         while ep is self.episode and ep.env_step < target and not ep.done:
-            if ep.tick():
-                stamp = self.obs_stamp
+            if ep.tick():  # stamps: the observation the command in force answered, and when it was taken up
+                answered, taken_up = ep.command_stamps or (Time(), self.now())
                 self.executed_pub.publish(convert.action_to_msg(ep.take_executed(), ep.step - 1, ep.task.task_id,
-                                                                stamp, self.now()))
+                                                                answered, taken_up))
                 self.after_step()
 
     def close(self) -> None:

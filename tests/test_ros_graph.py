@@ -363,12 +363,14 @@ def test_realtime_mode_runs_on_the_simulator_clock(assets, ros_env, tmp_path, pr
                                                                                      "planner_node")]
     try:
         probe.listen("executed_action", "episode_status", "proprio", "observation")  # the 2nd observation subscriber
-        probe.spin_until(lambda: any(m.done for m in probe.received["episode_status"]), 90, "the episode's end",
-                         processes[1:])
+        probe.spin_until(lambda: any(m.done for m in probe.received["episode_status"])
+                         and len(probe.received["proprio"]) > HORIZON, 90, "the episode's end", processes[1:])
         executed = probe.received["executed_action"]
         assert [m.step_index for m in executed] == list(range(HORIZON))
-        first = probe.received["proprio"][0].header.stamp
-        wall = (executed[-1].header.stamp.sec - first.sec) + (executed[-1].header.stamp.nanosec - first.nanosec) / 1e9
+        proprio = probe.received["proprio"]
+        assert [m.step_index for m in proprio] == list(range(HORIZON + 1))  # one observation per model step
+        first, last = proprio[0].header.stamp, proprio[-1].header.stamp
+        wall = (last.sec - first.sec) + (last.nanosec - first.nanosec) / 1e9  # T model steps of 0.5 s
         assert 0.7 < HORIZON * 5 / 10 / wall < 1.3, f"real-time factor {HORIZON * 0.5 / wall:.2f}"
         assert processes[0].wait(timeout=15) == 0
     finally:

@@ -99,3 +99,13 @@ def test_gvpwm_record_keeps_every_message_when_stopped(tmp_path, ros_env, monkey
     steps = [m.step_index for _, m in read_bag(bag)["episode_status"]]
     assert steps == list(range(200)), f"{len(steps)} of 200 recorded\n{out}"
     assert (bag / "metadata.yaml").exists() and list(bag.glob("*.mcap"))
+
+
+def test_a_planner_without_its_checkpoint_stops_the_graph_with_the_reason(assets, tmp_path, ros_env):
+    params = node_params(assets, planner_node={"world_model": str(tmp_path / "missing_wm.pt")})
+    config = tmp_path / "no_model.yaml"
+    config.write_text(yaml.safe_dump({"nodes": params}))
+    run = subprocess.run([*GVPWM, "launch", str(config)], env=ros_env, capture_output=True, text=True, timeout=120)
+    assert run.returncode == 1, run.stdout
+    assert "planner_node exited with code 2: stopping" in run.stdout
+    assert "missing_wm.pt not found" in run.stdout

@@ -110,7 +110,7 @@ def _wait(condition, timeout=5.0):
 def test_worker_drops_results_of_an_older_problem_and_reports_errors():
     planner, results, errors = SlowPlanner(), [], []
     worker = PlanningWorker(lambda env, T: planner, lambda job, r, s: results.append((job.step, r)),
-                            lambda job, msg, tb: errors.append(msg))
+                            lambda job, msg, tb, fatal: errors.append(msg))
     history = History(np.zeros((1, 8, 8, 3), np.uint8), np.zeros((1, 4)), np.zeros((0, 5, 2)))
     try:
         worker.set_problem(ProblemSpec(1, "pusht", 3, problem="p1"))
@@ -172,3 +172,32 @@ def test_realtime_holds_the_latest_commands_last_action(task):
         episode.tick()
     np.testing.assert_array_equal(np.stack(episode.executed), [chunk[4], chunk[4], chunk[4]])
     assert episode.held == 3
+
+
+def test_interfaces_doc_names_every_topic_and_parameter():
+    from pathlib import Path
+
+    from gvpwm_ros.ros.graph import TOPICS
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "interfaces.md").read_text()
+    missing = [f"topic {t}" for t in TOPICS if f"| `{t}` |" not in doc]
+    missing += [f"{n}.{p.name}" for n, spec in NODES.items() for p in spec if f"| `{p.name}` |" not in doc]
+    assert not missing, f"docs/interfaces.md lacks {missing}"
+
+
+def test_worker_prepares_a_problem_at_once_and_reports_a_failed_build_once():
+    built, errors = [], []
+
+    def make(env, horizon):
+        built.append(env)
+        raise FileNotFoundError("world-model checkpoint x.pt not found")
+
+    worker = PlanningWorker(make, lambda *a: None, lambda job, msg, tb, fatal: errors.append((job, msg, fatal)))
+    try:
+        worker.set_problem(ProblemSpec(1, "wall", 3, problem="p"))  # no job: built (and failing) right away
+        _wait(lambda: errors)
+        time.sleep(0.2)
+        assert built == ["wall"] and errors == [(None, "cannot build or reset the planner for wall T=3: "
+                                                 "FileNotFoundError: world-model checkpoint x.pt not found", True)]
+    finally:
+        assert worker.stop(timeout=5)

@@ -2,9 +2,12 @@
 
 An episode is what follows one Task message. Per model step it takes the executed command (sim_node's
 executed_action: its stamp is when sim_node took the command up, its observation_stamp the observation it
-answers), the planner's status of that step and the observation. Latency is the whole loop seen from the
+answers; in real time a held command is repeated over several steps and counted once, at the step it answered),
+the planner's status of that step and the observation. Latency is the whole loop seen from the
 simulator: observation stamped and published -> command taken up (transport both ways, conversion, encoding,
-the solve). The share outside the solve is (latency - solve_time_s) / latency. Step 0 is reported apart: its
+the solve). The share outside the solve is (latency - solve_time_s) / latency; over the whole step cycle
+(observation i -> observation i + 1, adding sim_node's physics and rendering) it is (cycle - solve) / cycle.
+Step 0 is reported apart: its
 latency includes the planner's start (model loading, encoding the plan). Reads bags with rosbags (no ROS needed).
 """
 
@@ -123,16 +126,28 @@ def summarize(rec: EpisodeRecord, previous_status=None) -> dict:
     """The numbers of one episode (JSON-ready)."""
     s = rec.status
     steps = sorted(rec.executed)
-    latency = {i: (_ns(rec.executed[i].header.stamp) - _ns(rec.executed[i].observation_stamp)) / 1e9 for i in steps}
+    step_of = {t: j for j, t in rec.observation_stamps.items()}  # observation stamp -> its step
+    latency, age = {}, {}
+    for i in steps:
+        answered = _ns(rec.executed[i].observation_stamp)
+        if answered in step_of:
+            age[i] = i - step_of[answered]  # model steps between the observation answered and its execution
+            if step_of[answered] not in latency:  # real time repeats a held command: count it once
+                latency[step_of[answered]] = (_ns(rec.executed[i].header.stamp) - answered) / 1e9
     solve = {i: float(rec.planner[i].solve_time_s) for i in rec.planner}
-    outside = [(latency[i] - solve[i]) / latency[i] for i in steps if i in solve and i > 0 and latency[i] > 0]
-    warm = [i for i in steps if i > 0]
+    outside = [(latency[i] - solve[i]) / latency[i] for i in latency if i in solve and i > 0 and latency[i] > 0]
+    warm = [i for i in sorted(latency) if i > 0]
     lat_warm = [latency[i] for i in warm]
     total_outside = sum(latency[i] - solve[i] for i in warm if i in solve)
     total_loop = sum(latency[i] for i in warm if i in solve)
-    stamps = [rec.observation_stamps[i] for i in sorted(rec.observation_stamps)]
-    cycle = list(np.diff(stamps) / 1e9) if len(stamps) > 1 else []
-    wall = (max(_ns(rec.executed[i].header.stamp) for i in steps) - stamps[0]) / 1e9 if steps and stamps else 0.0
+    obs = rec.observation_stamps
+    stamps = [obs[i] for i in sorted(obs)]
+    cycles = {i: (obs[i + 1] - obs[i]) / 1e9 for i in obs if i + 1 in obs}  # observation i -> observation i + 1
+    cycle = [cycles[i] for i in sorted(cycles) if i > 0]
+    cycle_loop = sum(cycles[i] for i in cycles if i > 0 and i in solve)
+    cycle_outside = sum(cycles[i] - solve[i] for i in cycles if i > 0 and i in solve)
+    first, last = (min(obs), max(obs)) if obs else (0, 0)
+    wall = (obs[last] - obs[first]) / 1e9 if obs else 0.0  # first to last observation: (last - first) model steps
     counters = {}
     for name in ("rejected_messages", "stale_commands", "held_actions"):
         now = int(getattr(s, name, 0)) if s is not None else 0
@@ -150,9 +165,12 @@ def summarize(rec: EpisodeRecord, previous_status=None) -> dict:
         "latency_s": _percentiles(lat_warm), "latency_first_step_s": latency.get(0),
         "outside_solve_share": {**_percentiles(outside), "aggregate": total_outside / total_loop if total_loop else None},
         "cycle_s": _percentiles(cycle),
-        "real_time_factor": (len(steps) * rec.frameskip / CONTROL_HZ) / wall if wall > 0 else None,
-        "per_step": [{"step": i, "latency_s": latency[i], "solve_time_s": solve.get(i),
-                      "iterations": int(rec.planner[i].iterations) if i in rec.planner else None,
+        "outside_solve_share_of_cycle": cycle_outside / cycle_loop if cycle_loop else None,
+        "command_age_steps": _percentiles(list(age.values())),
+        "steps_without_command": len(steps) - len(age),
+        "real_time_factor": ((last - first) * rec.frameskip / CONTROL_HZ) / wall if wall > 0 else None,
+        "per_step": [{"step": i, "latency_s": latency.get(i), "solve_time_s": solve.get(i), "cycle_s": cycles.get(i),
+                      "command_age_steps": age.get(i), "iterations": int(rec.planner[i].iterations) if i in rec.planner else None,
                       "cost_total": float(rec.planner[i].cost_total) if i in rec.planner else None,
                       "dynamics_violation": float(rec.planner[i].dynamics_violation) if i in rec.planner else None}
                      for i in steps],
@@ -180,7 +198,7 @@ def plot_episode(summary: dict, path: Path) -> None:
     rows = summary["per_step"]
     steps = [r["step"] for r in rows]
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.5))
-    axes[0].plot(steps, [r["latency_s"] for r in rows], "o-", label="observation -> action")
+    axes[0].plot(steps, [r["latency_s"] or np.nan for r in rows], "o-", label="observation -> action")
     axes[0].plot(steps, [r["solve_time_s"] or 0.0 for r in rows], "s--", label="solve")
     axes[0].set(xlabel="model step", ylabel="seconds", title="latency and solve time", yscale="log")
     axes[0].legend()

@@ -35,7 +35,8 @@ TOPICS: dict[str, Topic] = {t.name: t for t in (
     Topic("action", "gvpwm_msgs/msg/ActionCommand", "COMMAND", "planner_node", "sim_node",
           "one model step's chunk of raw env actions, answering one observation"),
     Topic("executed_action", "gvpwm_msgs/msg/ActionCommand", "STATUS", "sim_node", "recorder, monitors",
-          "what sim_node actually executed in a model step (stamp: when the command was taken up)"),
+          "what sim_node executed in a model step; stamp: when the command in force was taken up, "
+          "observation_stamp: the observation that command answered"),
     Topic("planner_status", "gvpwm_msgs/msg/PlannerStatus", "STATUS", "planner_node", "recorder, monitors",
           "costs, dynamics violation, solve time, iterations and rejections of each solve"),
     Topic("episode_status", "gvpwm_msgs/msg/EpisodeStatus", "STATUS", "sim_node", "recorder, monitors",

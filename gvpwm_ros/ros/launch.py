@@ -187,7 +187,9 @@ class Launch:
     def _wait_ready(self, child: Child, word: str, timeout_s: float = 60.0) -> None:
         """Relay the child's output (in this thread) until a line contains ``word``."""
         deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline and not self.stopping.is_set():
+        while time.monotonic() < deadline:
+            if self.stopping.is_set():
+                raise RuntimeError("stop requested while starting")
             line = child.process.stdout.readline()
             if not line:
                 raise RuntimeError(f"{child.name} exited before it was ready (code {child.process.wait()})")
@@ -203,7 +205,12 @@ class Launch:
     def run(self) -> int:
         previous = {s: signal.signal(s, lambda *_: self.stopping.set()) for s in (signal.SIGINT, signal.SIGTERM)}
         try:
-            self.start()
+            try:
+                self.start()
+            except RuntimeError as exc:  # the recorder did not come up
+                self.say(f"[launch] {exc}: stopping")
+                self.stop()
+                return 1
             while not self.stopping.is_set():
                 exited = [c for c in self.children if c.process.poll() is not None]
                 if exited:

@@ -1,7 +1,8 @@
 """What every node process here shares: its ROS environment, init/spin/shutdown, and rejection counting.
 
 ``run(make_node)`` sets LOCALHOST discovery and the domain id (``environment.apply_to_current_process``), spins
-the node until SIGINT/SIGTERM (rclpy's handlers) or until ``node.finished`` is set, and shuts down cleanly.
+the node until SIGINT/SIGTERM (rclpy's handlers) or until ``node.finished`` is set (exit code ``node.exit_code``,
+default 0), and shuts down cleanly.
 A ``ValueError`` while the node is built (a bad parameter) is reported in one line, exit code 2.
 """
 
@@ -25,6 +26,7 @@ def run(make_node, args=None) -> int:
         executor.add_node(node)
         while rclpy.ok() and not getattr(node, "finished", False):
             executor.spin_once(timeout_sec=0.1)
+        code = getattr(node, "exit_code", 0)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ValueError as exc:

@@ -21,6 +21,42 @@ from gvpwm_ros.planning.base import History, PlanningProblem, PlanResult
 HISTORY = 3  # observations the planner is given, as gvpwm_ros.eval.episode.run_episode gives them
 
 
+class StampPairs:
+    """Observation images and proprioception meet here, matched by their header stamp (nanoseconds)."""
+
+    def __init__(self, keep: int = 8) -> None:
+        self.keep, self.halves = keep, {}
+
+    def add(self, stamp_ns: int, kind: str, value) -> dict | None:
+        """Add one half; the pair ({kind: value} of both kinds) once both arrived, else None."""
+        half = self.halves.setdefault(stamp_ns, {})
+        half[kind] = value
+        for old in sorted(self.halves)[: -self.keep]:  # halves whose partner never came
+            del self.halves[old]
+        return self.halves.pop(stamp_ns) if len(half) == 2 else None
+
+
+def align_plan(frames: np.ndarray, stride: int, horizon: int, frameskip: int) -> np.ndarray:
+    """A received video plan as PlanningProblem.video_plan: (T + 1) frames at the frame skip. It must span the task
+    exactly, start to goal (T x frameskip env steps); ValueError otherwise."""
+    from gvpwm_ros.video.align import temporal_align
+
+    need, span = horizon * frameskip, (len(frames) - 1) * stride
+    if span != need:
+        raise ValueError(f"{len(frames)} frames {stride} env steps apart span {span} env steps; the task needs "
+                         f"exactly T x frameskip = {need}")
+    return temporal_align(frames, stride, frameskip, horizon)
+
+
+def imagined_frames(planner) -> np.ndarray | None:
+    """The last solve's imagined latents z_{t+1..T}, decoded to (n, R, R, 3) uint8 images, where the planner keeps
+    them (GVP-WM) and its world model has a decoder; else None."""
+    solution, model = getattr(planner, "solution", None), getattr(planner, "world_model", None)
+    if solution is None or not hasattr(model, "decode"):
+        return None
+    return model.decode(solution["Z"]).cpu().numpy()
+
+
 class ObservationHistory:
     """The observations received and the action chunks sent for one task, by model step.
 
@@ -104,17 +140,23 @@ def parse_overrides(text: str) -> dict:
     return value
 
 
+class BuildError(RuntimeError):
+    """The planner could not be built or reset for a problem (reported to on_error like any failure)."""
+
+
 class PlanningWorker:
     """One thread that owns the planner: builds it for a problem, resets it, and runs the latest job.
 
     ``make_planner(env, horizon)`` builds a planner (called again only when env or horizon change);
-    ``on_result(job, result, seconds)`` and ``on_error(job, message, traceback_text)`` are called from the thread.
+    ``on_result(job, result, seconds)`` and ``on_error(job, message, traceback_text, fatal)`` are called from the
+    thread; fatal: the planner could not be built or reset for the problem (a configuration error such as a missing
+    checkpoint; job may then be None). A new problem is prepared as soon as it is set, before its first job.
     Only the newest job waits: a job submitted while another waits replaces it (receding horizon plans for
     the newest observation).
     """
 
     def __init__(self, make_planner: Callable[[str, int], object],
-                 on_result: Callable[[Job, PlanResult, float], None], on_error: Callable[[Job, str, str], None],
+                 on_result: Callable[[Job, PlanResult, float], None], on_error: Callable[[Job, str, str, bool], None],
                  name: str = "planning-worker") -> None:
         self._make_planner, self._on_result, self._on_error = make_planner, on_result, on_error
         self._lock = threading.Condition()
@@ -122,7 +164,7 @@ class PlanningWorker:
         self._job: Job | None = None
         self._stopping = False
         self.busy = False
-        self._planner, self._built_for, self._reset_generation = None, None, None
+        self._planner, self._built_for, self._reset_generation, self._failed_generation = None, None, None, None
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self._thread.start()
 
@@ -153,25 +195,41 @@ class PlanningWorker:
     def _run(self) -> None:
         while True:
             with self._lock:
-                while not self._stopping and (self._job is None or self._spec is None):
+                while self._idle():
                     self._lock.wait()
                 if self._stopping:
                     return
                 job, spec, self._job = self._job, self._spec, None
                 self.busy = True
-            try:
-                if job.generation != spec.generation:
-                    continue  # made for an older task or plan
-                self._prepare(spec)
+            try:  # a new problem is prepared (planner built, reset) at once, before its first observation comes
+                if spec.generation == self._failed_generation:
+                    continue
+                try:
+                    self._prepare(spec)
+                except Exception as exc:  # no planner for this task (e.g. no checkpoint): a configuration error
+                    self._failed_generation = spec.generation
+                    raise BuildError(f"cannot build or reset the planner for {spec.env} T={spec.horizon}: "
+                                     f"{type(exc).__name__}: {exc}") from exc
+                if job is None or job.generation != spec.generation:
+                    continue  # nothing to plan yet, or a job made for an older task or plan
                 t0 = time.perf_counter()
                 result = self._planner.plan(job.history, job.step)
                 seconds = time.perf_counter() - t0
                 if self.current_generation() == job.generation:  # the task or plan did not change meanwhile
                     self._on_result(job, result, seconds)
+            except BuildError as exc:
+                self._on_error(job, str(exc), "", True)
             except Exception as exc:  # a planner error must not kill the node: report it and wait for the next
-                self._on_error(job, f"{type(exc).__name__}: {exc}", traceback.format_exc(limit=6))
+                self._on_error(job, f"{type(exc).__name__}: {exc}", traceback.format_exc(limit=6), False)
             finally:
                 self.busy = False
+
+    def _idle(self) -> bool:
+        """Nothing to do: no problem yet, or the problem is prepared and no job waits (called under the lock)."""
+        if self._stopping:
+            return False
+        done = (self._reset_generation, self._failed_generation)  # prepared, or tried in vain: not again
+        return self._spec is None or (self._job is None and self._spec.generation in done)
 
     def _prepare(self, spec: ProblemSpec) -> None:
         if self._planner is None or self._built_for != (spec.env, spec.horizon):

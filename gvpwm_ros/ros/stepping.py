@@ -23,6 +23,7 @@ class Episode:
         self.info: dict = {}
         self.command: np.ndarray | None = None  # real time: the latest accepted chunk, and the env step it began
         self.command_start = 0
+        self.command_stamps = None
         self.executed: list[np.ndarray] = []  # real time: the env actions of the running model step
         self.held = 0
         self.ended = False  # set by sim_node when the episode is over (done, or aborted by a reset)
@@ -43,8 +44,11 @@ class Episode:
         self.env_step += self.k
 
     # --- real time -------------------------------------------------------------------------------------
-    def accept(self, chunk: np.ndarray) -> None:
+    def accept(self, chunk: np.ndarray, stamps=None) -> None:
+        """Real time: ``chunk`` is the command from now on; ``stamps`` (anything, e.g. the observation it answers
+        and when it was taken up) is kept with it as ``command_stamps``."""
         self.command, self.command_start = np.asarray(chunk, dtype=np.float64), self.env_step
+        self.command_stamps = stamps
 
     def tick(self) -> bool:
         """Real time: one env step; True when it completed a model step (then ``executed`` holds its actions)."""
