@@ -17,6 +17,7 @@ import time
 import numpy as np
 from builtin_interfaces.msg import Time
 from gvpwm_msgs.msg import ActionCommand, EpisodeStatus, Proprioception, Task
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.duration import Duration
 from rclpy.node import Node
 from sensor_msgs.msg import Image
@@ -164,9 +165,11 @@ class SimNode(Node):
 
     def close(self) -> None:
         """Before exiting on exit_when_done: wait until the subscribers have the last messages."""
-        if self.context.ok():
-            for publisher in (self.image_pub, self.proprio_pub, self.executed_pub, self.status_pub):
+        for publisher in (self.image_pub, self.proprio_pub, self.executed_pub, self.status_pub):
+            try:
                 publisher.wait_for_all_acked(Duration(seconds=2.0))
+            except _rclpy.RCLError:  # stopped by a signal meanwhile: the context is gone, nothing to wait for
+                return
 
     def on_timer(self) -> None:
         """Start once the subscribers are there; lockstep: re-send the latest observation while none answers it."""

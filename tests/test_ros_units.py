@@ -201,3 +201,27 @@ def test_worker_prepares_a_problem_at_once_and_reports_a_failed_build_once():
                                                  "FileNotFoundError: world-model checkpoint x.pt not found", True)]
     finally:
         assert worker.stop(timeout=5)
+
+
+def test_set_overrides_a_parameter_before_the_check():
+    text = "nodes: {sim_node: {horizon: 25}, planner_node: {}}"
+    config = parse_config(text, overrides=["sim_node.horizon=50", "planner_node.planner_overrides={C: 8}"])
+    assert config.nodes["sim_node"]["horizon"] == 50
+    assert config.nodes["planner_node"]["planner_overrides"] == '{"C": 8}'
+    with pytest.raises(ValueError, match="starts no video_node"):
+        parse_config(text, overrides=["video_node.source=mb5"])
+    with pytest.raises(ValueError, match="expected NODE.PARAM=VALUE"):
+        parse_config(text, overrides=["horizon=50"])
+
+
+def test_tasks_from_a_seed_are_found_again_by_their_id():
+    from gvpwm_ros.ros.tasks import find_task, pick_task
+
+    task = pick_task("pusht", 3, episode=0, seed=7)
+    again = find_task(task.task_id, "pusht", 3)  # not in any task set: re-made from the seed in the id
+    assert task.task_id.startswith("pusht_T3_") and again.task_id == task.task_id
+    np.testing.assert_array_equal(again.actions, task.actions)
+    shipped = pick_task("pusht", 25, episode=1, task_index=2)
+    assert find_task(shipped.task_id, "pusht", 25).task_id == shipped.task_id
+    with pytest.raises(ValueError, match="does not name a seed"):
+        find_task("somebody-elses-task", "pusht", 25)

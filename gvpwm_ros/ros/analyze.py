@@ -144,8 +144,9 @@ def summarize(rec: EpisodeRecord, previous_status=None) -> dict:
     stamps = [obs[i] for i in sorted(obs)]
     cycles = {i: (obs[i + 1] - obs[i]) / 1e9 for i in obs if i + 1 in obs}  # observation i -> observation i + 1
     cycle = [cycles[i] for i in sorted(cycles) if i > 0]
-    cycle_loop = sum(cycles[i] for i in cycles if i > 0 and i in solve)
-    cycle_outside = sum(cycles[i] - solve[i] for i in cycles if i > 0 and i in solve)
+    answered_at_once = [i for i in cycles if i > 0 and i in solve and age.get(i) == 0]  # lockstep: every step
+    cycle_loop = sum(cycles[i] for i in answered_at_once)
+    cycle_outside = sum(cycles[i] - solve[i] for i in answered_at_once)
     first, last = (min(obs), max(obs)) if obs else (0, 0)
     wall = (obs[last] - obs[first]) / 1e9 if obs else 0.0  # first to last observation: (last - first) model steps
     counters = {}

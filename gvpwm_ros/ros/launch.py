@@ -65,10 +65,25 @@ def node_command(name: str) -> list[str]:
     return [sys.executable, str(script)]
 
 
-def parse_config(text: str, where: str = "config") -> LaunchConfig:
+def apply_overrides(data: dict, overrides: list[str]) -> dict:
+    """``node.param=value`` (value parsed as YAML) into a configuration's nodes, before it is checked."""
+    for item in overrides:
+        key, sep, value = item.partition("=")
+        node, dot, param = key.partition(".")
+        if not sep or not dot or not node or not param:
+            raise ValueError(f"--set {item!r}: expected NODE.PARAM=VALUE, e.g. planner_node.world_model=wm.pt")
+        nodes = data.setdefault("nodes", {})
+        if node not in nodes:
+            raise ValueError(f"--set {item!r}: the configuration starts no {node} (it starts {', '.join(nodes)})")
+        nodes[node] = dict(nodes[node] or {}, **{param: yaml.safe_load(value)})
+    return data
+
+
+def parse_config(text: str, where: str = "config", overrides: list[str] = ()) -> LaunchConfig:
     data = yaml.safe_load(text) or {}
     if not isinstance(data, dict):
         raise ValueError(f"{where}: expected a mapping with 'nodes' (and optionally 'launch'), got {type(data).__name__}")
+    data = apply_overrides(data, list(overrides))
     unknown = sorted(set(data) - {"launch", "nodes"})
     if unknown:
         raise ValueError(f"{where}: unknown top-level key(s) {unknown}; expected 'launch' and 'nodes'")
@@ -109,12 +124,12 @@ def resolve_config(name: str | Path) -> Path:
     return path
 
 
-def load_config(path: str | Path) -> LaunchConfig:
+def load_config(path: str | Path, overrides: list[str] = ()) -> LaunchConfig:
     path = Path(path)
     if not path.exists():
         shipped = ", ".join(sorted(p.stem for p in CONFIG_DIR.glob("*.yaml")))
         raise FileNotFoundError(f"launch configuration {path} not found (shipped ones, by name: {shipped})")
-    return parse_config(path.read_text(), str(path))
+    return parse_config(path.read_text(), str(path), overrides)
 
 
 def _die_with_parent() -> None:
