@@ -10,7 +10,7 @@ HELP = "start sim_node, video_node, planner_node (and a recorder) from a YAML co
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("config", help="launch configuration (shipped ones: gvpwm_ros/configs/*.yaml)")
     parser.add_argument("--record", default=None, help="also record every topic into this bag folder")
-    parser.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: the config's, else a free one)")
+    parser.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: the config's, else $ROS_DOMAIN_ID, else a free one)")
     parser.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
                         help="override a parameter of the configuration (value in YAML), e.g. "
                              "--set planner_node.world_model=runs/wm.pt; repeatable")

@@ -3,7 +3,7 @@
 Configuration (gvpwm_ros/configs/*.yaml are the shipped ones)::
 
     launch:                    # optional; all keys optional
-      domain_id: 0             # 0: a free one (gvpwm_ros.ros.environment.free_domain_id)
+      domain_id: 0             # 0: $ROS_DOMAIN_ID if set, else a free one (environment.free_domain_id)
       namespace: ""            # e.g. /robot1: the whole graph moves under it (topic names are relative)
       record: ""               # a bag folder: the recorder runs too (first started, last stopped)
       stop_grace_s: 5.0        # how long a node may take to exit after SIGINT before SIGTERM, then SIGKILL
@@ -150,7 +150,8 @@ class Launch:
 
     def __init__(self, config: LaunchConfig, out=None) -> None:
         self.config, self.out = config, out or sys.stdout
-        self.domain_id = config.domain_id or free_domain_id()
+        inherited = os.environ.get("ROS_DOMAIN_ID", "").strip()
+        self.domain_id = config.domain_id or (int(inherited) if inherited.isdigit() else free_domain_id())
         self.children: list[Child] = []
         self.stopping = threading.Event()
         self.print_lock = threading.Lock()
