@@ -17,6 +17,11 @@ class WorldModelConfig:
     """K: spatial-softmax keypoints; the visual latent is their (x, y) in [-1, 1]: 2K numbers."""
     encoder_channels: int = 32
     """Width of the encoder's and decoder's conv trunks."""
+    ink_weight: float = 20.0
+    """Autoencoder loss weight added on drawn (non-white) pixels: Push-T's block. Wall's walls are large static
+    areas, so its model uses a small value."""
+    colour_weight: float = 100.0
+    """Autoencoder loss weight added on saturated colours: Push-T's agent, Wall's dot (small, and what moves)."""
     heatmap_sigma: float = 0.07
     """Std (in [-1, 1] image units) of the Gaussian the decoder draws for each keypoint."""
     proprio_dim: int = 4

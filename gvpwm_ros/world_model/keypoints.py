@@ -87,8 +87,9 @@ def foreground_weights(images: torch.Tensor, ink_weight: float = 20.0, colour_we
     return 1.0 + ink_weight * ink.float() + colour_weight * chroma.float()
 
 
-def reconstruction_loss(decoded: torch.Tensor, images: torch.Tensor) -> torch.Tensor:
-    w = foreground_weights(images)
+def reconstruction_loss(decoded: torch.Tensor, images: torch.Tensor, ink_weight: float = 20.0,
+                        colour_weight: float = 100.0) -> torch.Tensor:
+    w = foreground_weights(images, ink_weight, colour_weight)
     return (w * (decoded - images) ** 2).sum() / (w.sum() * 3)
 
 

@@ -68,7 +68,7 @@ class Logger:
             f.write(json.dumps(record) + "\n")
 
 
-def _cosine(step: int, total: int, lr: float, warmup: int = 200) -> float:
+def _cosine(step: int, total: int, lr: float, warmup: int = 100) -> float:
     if step < warmup:
         return lr * (step + 1) / warmup
     return lr * 0.5 * (1 + math.cos(math.pi * min(1.0, (step - warmup) / max(1, total - warmup))))
@@ -96,7 +96,7 @@ def train_autoencoder(model: WorldModel, data: Dataset, cfg: TrainConfig, log: L
             g["lr"] = _cosine(step, est_total, cfg.ae_lr)
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
             decoded = model.decoder(model.encoder(images))
-        loss = reconstruction_loss(decoded.float(), images)
+        loss = reconstruction_loss(decoded.float(), images, model.cfg.ink_weight, model.cfg.colour_weight)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(params, 1.0)

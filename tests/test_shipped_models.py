@@ -1,0 +1,54 @@
+"""The shipped world models, checked against freshly simulated frames and their manifests' figures."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from gvpwm_ros.data.collect import rollout_episode
+from gvpwm_ros.world_model.evaluate import load_probe, pose_errors
+from gvpwm_ros.world_model.model import load_checkpoint
+
+CKPT = Path(__file__).resolve().parent.parent / "gvpwm_ros" / "checkpoints"
+FRESH_SEEDS = 2_400_000  # test-split seeds that no dataset or task set uses
+
+
+def fresh_expert_frames(env: str, episodes: int = 4, steps: int = 150) -> list[dict]:
+    return [rollout_episode(env, FRESH_SEEDS + i, steps, expert_fraction=1.0, resolution=64) for i in range(episodes)]
+
+
+@pytest.mark.parametrize("env", ["pusht"])  # Wall: no shipped world model yet (see issue 3 notes)
+def test_shipped_world_model_matches_its_manifest(env):
+    torch.set_num_threads(1)
+    manifest = json.loads((CKPT / f"{env}_wm.json").read_text())
+    model, _ = load_checkpoint(CKPT / manifest["checkpoint"])
+    probe = load_probe(CKPT / manifest["probe"])
+    assert (CKPT / manifest["checkpoint"]).stat().st_size <= 20 * 1024 * 1024
+    eps = fresh_expert_frames(env)
+    with torch.no_grad():
+        frozen, truth, pred5, truth5 = [], [], [], []
+        h, k = model.history, model.frameskip
+        for ep in eps:
+            z = model.encode(torch.from_numpy(ep["obs"]), torch.from_numpy(ep["proprio"]))
+            frozen.append(probe(z[:, : model.visual_dim]).numpy())
+            truth.append(ep["state"])
+            # 5-step open-loop predictions from real 3-frame histories.
+            starts = np.arange(0, len(ep["obs"]) - (h + 4) * k - 1, 7)
+            frames = starts[:, None] + k * np.arange(h + 5)[None]
+            steps = starts[:, None] + np.arange((h + 4) * k)[None]
+            a = model.normalize_actions(torch.from_numpy(ep["action"][steps].reshape(len(starts), h + 4, k, 2)))
+            zw = z[frames]
+            out = model.rollout(zw[:, :h], a[:, : h - 1], a[:, h - 1:])
+            pred5.append(probe(out[:, 4, : model.visual_dim]).numpy())
+            truth5.append(ep["state"][frames[:, -1]])
+    frozen_err = pose_errors(env, np.concatenate(frozen), np.concatenate(truth))
+    pred_err = pose_errors(env, np.concatenate(pred5), np.concatenate(truth5))
+    figures = manifest["wm_eval"]
+    for name, errors in frozen_err.items():
+        stated = figures["frozen_probe"][name]["median"]
+        assert np.median(errors) <= 1.5 * stated + 1.0, (name, np.median(errors), stated)
+    for name, errors in pred_err.items():
+        stated = figures["rollout"]["5"]["probe_on_prediction"][name]["median"]
+        assert np.median(errors) <= 1.5 * stated + 2.0, (name, np.median(errors), stated)
