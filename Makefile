@@ -8,11 +8,12 @@ setup:
 test: setup
 	bash scripts/test.sh
 
-# TODO(planner): run one demo episode (sim_node + video_node + planner_node on a Push-T
-# task) once the planner exists; until then the demo only shows the command line.
+# One Push-T task (first of the T=25 set), oracle video plan, GVP-WM on the shipped checkpoint, through the ROS graph
+# (gvpwm_ros/configs/pusht_demo.yaml): prints success and planning time; bag bags/demo, video results/demo/*.mp4.
 demo: setup
-	.venv/bin/gvpwm --help
-	@echo "demo: the demo episode (sim_node + video_node + planner_node) lands with the planner; not yet available."
+	rm -rf bags/demo results/demo
+	.venv/bin/gvpwm launch pusht_demo --record bags/demo
+	.venv/bin/gvpwm analyze bags/demo --out results/demo
 
 # Back to a fresh clone: removes the venv, build/ and caches (the next setup takes about a minute).
 clean:

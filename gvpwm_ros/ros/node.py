@@ -16,6 +16,7 @@ from gvpwm_ros.ros.environment import apply_to_current_process
 def run(make_node, args=None) -> int:
     apply_to_current_process()
     import rclpy
+    from rclpy._rclpy_pybind11 import RCLError
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
     rclpy.init(args=args)
@@ -29,6 +30,10 @@ def run(make_node, args=None) -> int:
         code = getattr(node, "exit_code", 0)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RCLError:
+        # A signal can invalidate the context while a callback is publishing: a shutdown, not a failure.
+        if rclpy.ok():
+            raise
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr, flush=True)
         code = 2
