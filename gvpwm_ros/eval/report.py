@@ -90,6 +90,14 @@ def render_report(rows: list[dict]) -> str:
     body.append(["GVP-WM"] + [_cell(rows, env="pusht", horizon=25, method="gvpwm", source=s)
                               for s in ("oracle", "mb10", "none")])
     out += [_table(["Variant", "oracle", "mb10", "none"], body), ""]
+    variants = [r for r in rows if r.get("tag") or "severity" in r]
+    if variants:
+        out += ["## Other runs (tagged variants, severities)", ""]
+        body = [[r["env"], str(r["horizon"]), r["method"], r["source"], str(r.get("severity", "")), r.get("tag", ""),
+                 str(r["episodes"]), f"{r['success']:.2f}", f"{r['position_error_median']:.1f}",
+                 f"{r.get('angle_error_deg_median', float('nan')):.1f}", f"{r['plan_s_mean']:.1f}"] for r in variants]
+        out += [_table(["env", "T", "method", "source", "severity", "tag", "episodes", "success",
+                        "median position error", "median angle error (deg)", "plan s / episode"], body), ""]
     return "\n".join(out)
 
 
