@@ -108,8 +108,8 @@ def train_autoencoder(model: WorldModel, data: Dataset, cfg: TrainConfig, log: L
         if step == 50:  # from the measured speed, how many steps the budget allows (sets the cosine schedule)
             est_total = int(budget / (spent / 50))
         if step % 50 == 0 or spent >= budget:
-            log(stage="ae", step=step, seconds=round(spent, 1), loss=float(loss), lr=opt.param_groups[0]["lr"])
-            bar.set_postfix(loss=f"{float(loss):.5f}")
+            log(stage="ae", step=step, seconds=round(spent, 1), loss=float(loss.detach()), lr=opt.param_groups[0]["lr"])
+            bar.set_postfix(loss=f"{float(loss.detach()):.5f}")
         if time.time() - last_ckpt > cfg.checkpoint_every_s:
             state.update(ae_step=step, ae_seconds=spent, ae_total_estimate=est_total, ae_opt=opt.state_dict())
             save_checkpoint(model, ckpt, {"train": state_for_meta(state, cfg)})
@@ -202,8 +202,8 @@ def train_predictor(model: WorldModel, train: Dataset, val: Dataset, cfg: TrainC
             with torch.no_grad():
                 vloss, vm = rollout_loss(model, zv, av, cfg)
             model.predictor.train()
-            log(stage="predictor", step=step, seconds=round(spent, 1), loss=float(loss), val_loss=float(vloss), **vm)
-            bar.set_postfix(loss=f"{float(loss):.5f}", val=f"{float(vloss):.5f}")
+            log(stage="predictor", step=step, seconds=round(spent, 1), loss=float(loss.detach()), val_loss=float(vloss), **vm)
+            bar.set_postfix(loss=f"{float(loss.detach()):.5f}", val=f"{float(vloss):.5f}")
             if float(vloss) < best:
                 best = float(vloss)
                 state.update(predictor_step=step, predictor_seconds=spent, best_val=best)
