@@ -86,6 +86,9 @@ def test_gvpwm_record_keeps_every_message_when_stopped(tmp_path, ros_env, monkey
         probe.advertise("episode_status", type(convert.episode_status_to_msg(convert.EpisodeStatusData("t", 0))))
         probe.spin_until(lambda: probe.publishers["episode_status"].get_subscription_count() >= 1, 60,
                          "the recorder to subscribe", [recorder])
+        # The publisher has matched the recorder's reader; the reader may not have matched the writer yet, and
+        # DDS drops samples from a writer its reader does not know. Give discovery a moment to finish both ways.
+        time.sleep(1.0)
         for i in range(200):
             probe.publish("episode_status", convert.episode_status_to_msg(convert.EpisodeStatusData("t", i)))
             time.sleep(0.005)
