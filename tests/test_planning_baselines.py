@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from gvpwm_ros.planning import CEMConfig, CEMPlanner, GDConfig, GDPlanner, PlanningProblem
-from gvpwm_ros.planning.cem import planning_horizon, shift_plan
+from gvpwm_ros.planning.shooting import planning_horizon, shift_plan
 from toy_models import ToySim, ToyWorldModel, frame, pointmass, visual
 
 torch.set_num_threads(1)
@@ -66,10 +66,10 @@ def test_cem_warm_starts_from_the_shifted_mean():
     planner.reset(PlanningProblem(frame(visual([1, 1])), 3))
     sim = ToySim(model, [0, 0, 3])
     planner.plan(sim.history(), 0)
-    mean0 = planner.mean.clone()
+    mean0 = planner.plan_rows.clone()
     planner.config = dataclasses.replace(planner.config, iterations=1, init_std=1e-9)
     planner.plan(sim.history(), 1)  # a tiny std: every sample is the shifted mean
-    torch.testing.assert_close(planner.mean, mean0[1:], atol=1e-6, rtol=0)
+    torch.testing.assert_close(planner.plan_rows, mean0[1:], atol=1e-6, rtol=0)
 
 
 @pytest.mark.parametrize("make", [lambda m: CEMPlanner(m, CEMConfig(samples=64, topk=8, iterations=5)),

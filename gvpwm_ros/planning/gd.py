@@ -8,62 +8,31 @@ middle). Receding horizon: K model steps executed per solve, the next solve warm
 
 from __future__ import annotations
 
-import time
-
-import numpy as np
 import torch
 
-from gvpwm_ros.planning.base import History, Planner, PlanningProblem, PlanResult
-from gvpwm_ros.planning.cem import planning_horizon, shift_plan
-from gvpwm_ros.planning.common import (action_bounds, check_problem, check_step, device_and_dtype, encode_frames,
-                                       encode_history, goal_cost, rollout, squash)
+from gvpwm_ros.planning.base import History
+from gvpwm_ros.planning.common import encode_history, goal_cost, rollout, squash
 from gvpwm_ros.planning.config import GDConfig
+from gvpwm_ros.planning.shooting import ShootingPlanner
 from gvpwm_ros.world_model.base import LatentWorldModel
 
 
-class GDPlanner(Planner):
-    """Receding-horizon gradient-based shooting; Adam (default) or SGD on the tanh pre-activations u."""
+class GDPlanner(ShootingPlanner):
+    """Receding-horizon gradient-based shooting; Adam (default) or SGD on the tanh pre-activations u (the plan rows)."""
 
     name = "gd"
 
     def __init__(self, world_model: LatentWorldModel, config: GDConfig | None = None) -> None:
-        self.world_model = world_model
-        self.config = config or GDConfig()
-        self.device, self.dtype = device_and_dtype(world_model)
-        self.low, self.high = action_bounds(world_model, self.device, self.dtype)
+        super().__init__(world_model, config or GDConfig())
         self.fill = torch.zeros(1, world_model.action_dim, device=self.device, dtype=self.dtype)  # u = 0: the middle
-        self.horizon: int | None = None
 
-    def reset(self, problem: PlanningProblem) -> None:
-        check_problem(problem, needs_video=False)
-        self.horizon = int(problem.horizon)
-        self.z_goal = encode_frames(self.world_model, np.asarray(problem.goal_image)[None], self.device, self.dtype)[0]
-        self.u: torch.Tensor | None = None  # (n, A) the last solve's pre-activations, u_{solved_at ..}
-        self.solved_at: int | None = None
+    def _chunk(self, row: torch.Tensor) -> torch.Tensor:
+        return squash(row, self.low, self.high)
 
-    def plan(self, history: History, step: int) -> PlanResult:
-        if not isinstance(history, History):
-            raise TypeError(f"plan() takes a History (observations only), got {type(history).__name__}")
-        check_step(step, self.horizon)
-        t0 = time.perf_counter()
-        info: dict = {"step": step}
-        ahead = None if self.solved_at is None else step - self.solved_at
-        if ahead is None or ahead < 0 or ahead >= min(self.config.K, len(self.u)):
-            info.update(self._solve(history, step))
-            ahead = 0
-        else:
-            info.update(replanned=False, iterations=0)
-        info["solve_time_s"] = time.perf_counter() - t0
-        with torch.no_grad():
-            raw = self.world_model.denormalize_actions(squash(self.u[ahead], self.low, self.high))
-        return PlanResult(actions=raw.cpu().numpy().reshape(self.world_model.frameskip, -1), info=info)
-
-    def _solve(self, history: History, step: int) -> dict:
+    def _solve(self, history: History, warm: torch.Tensor) -> tuple[torch.Tensor, dict]:
         cfg, wm = self.config, self.world_model
-        n = planning_horizon(cfg.horizon, self.horizon - step)
         z_hist, a_hist = encode_history(wm, history, self.device, self.dtype)
-        shift = 0 if self.solved_at is None else step - self.solved_at
-        u = shift_plan(self.u if shift >= 0 else None, max(shift, 0), n, self.fill).clone().requires_grad_(True)
+        u = warm.clone().requires_grad_(True)
         if cfg.optimizer == "adam":
             optimizer = torch.optim.Adam([u], lr=cfg.lr)
         else:
@@ -78,5 +47,4 @@ class GDPlanner(Planner):
             optimizer.step()
         with torch.no_grad():
             cost = float(terminal_cost())
-        self.u, self.solved_at = u.detach(), step
-        return {"cost_goal": cost, "planning_horizon": n, "replanned": True, "iterations": cfg.steps}
+        return u.detach(), {"cost_goal": cost, "iterations": cfg.steps}
