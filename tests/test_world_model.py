@@ -110,3 +110,73 @@ def test_tiny_training_run_end_to_end(tmp_path):
     before = ckpt.stat().st_mtime_ns
     train(cfg)
     assert ckpt.stat().st_mtime_ns == before
+
+
+def test_pose_targets_are_bounded_and_a_linear_head_reads_rigid_keypoints_exactly():
+    """Why the head is linear: keypoints fixed on a rigid body give its position and cos/sin angle linearly."""
+    from gvpwm_ros.world_model.pose_head import PoseHead, pose_targets
+
+    rng = np.random.default_rng(0)
+    n = 400
+    state = np.zeros((n, 7))
+    state[:, :4] = rng.uniform(0, 512, (n, 4))
+    state[:, 4] = rng.uniform(-np.pi, np.pi, n)
+    targets = pose_targets(state, "pusht")
+    assert targets.shape == (n, 6) and np.abs(targets).max() <= 1.0 + 1e-6
+    np.testing.assert_allclose(targets[:, 4] ** 2 + targets[:, 5] ** 2, 1.0, rtol=1e-5)
+    assert pose_targets(np.full((3, 2), 32.5), "wall", np.full((3, 2), 32.0)).shape == (3, 4)
+    with pytest.raises(ValueError, match="layout"):
+        pose_targets(np.full((3, 2), 32.5), "wall")
+    with pytest.raises(ValueError, match="env"):
+        pose_targets(state, "cartpole")
+    # Keypoints: the agent, and three fixed points on the block rotated by its angle (image coordinates in [-1, 1]).
+    body = np.array([[0.0, 0.1], [0.1, -0.05], [-0.1, -0.05]])
+    c, s = np.cos(state[:, 4]), np.sin(state[:, 4])
+    rot = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)  # (n, 2, 2)
+    centre = state[:, 2:4] / 256 - 1
+    points = centre[:, None] + np.einsum("nij,kj->nki", rot, body)
+    keypoints = np.concatenate([(state[:, None, :2] / 256 - 1), points], axis=1)  # (n, 4, 2)
+    design = np.concatenate([keypoints.reshape(n, -1), np.ones((n, 1))], axis=1)  # rank 7 of 9: 3 rigid dof + c, s
+    solution = torch.tensor(np.linalg.lstsq(design, targets, rcond=None)[0], dtype=torch.float32)
+    head = PoseHead(4, 6)
+    head.linear.weight.data, head.linear.bias.data = solution[:-1].T.contiguous(), solution[-1].contiguous()
+    with torch.no_grad():
+        err = float((head(torch.tensor(keypoints, dtype=torch.float32)) - torch.from_numpy(targets)).abs().max())
+    assert err < 1e-4, err
+
+
+def test_pose_target_shapes_keypoints_in_training(tmp_path):
+    """Stage 1 logs both losses, the pose term falls, and pose_weight 0 leaves reconstruction alone in the loss."""
+    from gvpwm_ros.world_model.train import TrainConfig, train
+
+    for split in ("train", "val"):
+        collect(CollectConfig(env="pusht", split=split, episodes=2, steps=80, workers=1, resolution=32),
+                tmp_path / split, progress=False)
+    common = dict(data=str(tmp_path / "train"), val=str(tmp_path / "val"), ae_batch=32, predictor_batch=16,
+                  rollout=2, threads=1, predictor_minutes=0.01,
+                  model={"keypoints": 4, "encoder_channels": 16, "hidden": 32, "layers": 1})
+    for weight in (1.0, 0.0):
+        out = tmp_path / f"run{weight}"
+        train(TrainConfig(out=str(out), ae_minutes=0.12, pose_weight=weight, **common))
+        records = [json.loads(x) for x in (out / "log.jsonl").read_text().splitlines() if '"ae"' in x]
+        assert all({"recon", "pose"} <= set(r) for r in records)
+        if weight:
+            assert records[-1]["pose"] < records[0]["pose"]
+            assert abs(records[-1]["loss"] - records[-1]["recon"] - records[-1]["pose"]) < 1e-4
+        else:
+            assert all(abs(r["loss"] - r["recon"]) < 1e-6 for r in records)
+
+
+def test_wall_pose_targets_carry_each_frames_episode_layout(tmp_path):
+    from gvpwm_ros.data.dataset import load_dataset
+    from gvpwm_ros.envs.wall import CANVAS
+    from gvpwm_ros.world_model.pose_head import frame_pose_targets
+
+    collect(CollectConfig(env="wall", split="train", episodes=3, steps=20, workers=1, resolution=32),
+            tmp_path / "wall", progress=False)
+    data = load_dataset(tmp_path / "wall")
+    frames = np.arange(len(data.obs))
+    targets = frame_pose_targets(data, frames)
+    episode = np.repeat(np.arange(len(data.episode_start)), data.episode_length)
+    np.testing.assert_allclose((targets[:, 2:] + 1) * CANVAS / 2, data.layouts[episode], atol=1e-4)
+    np.testing.assert_allclose((targets[:, :2] + 1) * CANVAS / 2, data.state[:, :2], atol=1e-4)

@@ -15,6 +15,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="run folder: model.pt, log.jsonl, plots (resumes if present)")
     parser.add_argument("--ae-minutes", type=float, default=30.0, help="stage 1 wall-clock budget (default 30)")
     parser.add_argument("--predictor-minutes", type=float, default=40.0, help="stage 2 budget (default 40)")
+    parser.add_argument("--pose-weight", type=float, default=1.0,
+                        help="stage 1 weight of the privileged pose target (linear head on the keypoints, "
+                             "world_model/pose_head.py); 0 = reconstruction only (default 1)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
     parser.add_argument("--model", default="{}", help='WorldModelConfig overrides as JSON, e.g. \'{"keypoints": 16}\'')
@@ -30,7 +33,7 @@ def main(args: argparse.Namespace) -> int:
     except json.JSONDecodeError as exc:
         raise ValueError(f"--model must be a JSON object: {exc}") from exc
     cfg = TrainConfig(env=args.env, data=args.data, val=args.val, out=args.out, seed=args.seed,
-                      ae_minutes=args.ae_minutes, predictor_minutes=args.predictor_minutes, threads=args.threads,
+                      ae_minutes=args.ae_minutes, pose_weight=args.pose_weight, predictor_minutes=args.predictor_minutes, threads=args.threads,
                       bf16=not args.no_bf16, model=overrides)
     ckpt = train(cfg)
     for path in plot_run(args.out, args.val):

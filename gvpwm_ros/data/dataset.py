@@ -7,7 +7,9 @@ A dataset is a folder:
     shard-00000.npz    a block of whole episodes, concatenated along the first axis (uncompressed npz):
         obs      uint8   (F, R, R, 3)  RGB frames, one per env step (an episode of L actions has L + 1 frames)
         proprio  float32 (F, P)        Push-T: agent x, y, vx, vy; Wall: dot x, y
-        state    float64 (F, S)        the simulator's full state (Push-T 7-D, Wall 2-D), for evaluation only
+        state    float64 (F, S)        the simulator's full state (Push-T 7-D, Wall 2-D): for evaluation, and for the
+                                       encoder's optional pose target in pre-training (world_model/pose_head.py);
+                                       never a planner input
         action   float32 (F, 2)        raw env action taken at that frame; NaN on each episode's last frame
         lengths  int64   (E,)          frames per episode
         seeds    int64   (E,)          episode seeds (split base + index: see collect.SPLIT_SEED_BASE)

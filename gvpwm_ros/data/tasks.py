@@ -66,7 +66,7 @@ def taskset_path(env: str, horizon: int, directory: Path = TASKSET_DIR) -> Path:
     return Path(directory) / f"{env}_T{horizon}.npz"
 
 
-def _expert_segment(env_name: str, horizon: int, frameskip: int, seed: int) -> Task | None:
+def expert_segment(env_name: str, horizon: int, frameskip: int, seed: int) -> Task | None:
     """Run the expert from a seeded start and cut a segment of horizon * frameskip steps, or None if unsuitable."""
     rng = np.random.default_rng(seed)
     steps = horizon * frameskip
@@ -136,7 +136,7 @@ def make_taskset(env: str, horizon: int, n: int = 50, frameskip: int = 5, progre
     seed = TASK_SEED_BASE + 1000 * horizon
     bar = tqdm(total=n, desc=f"tasks {env} T={horizon}", unit="task", disable=not progress)
     while len(tasks) < n:
-        task = _expert_segment(env, horizon, frameskip, seed)
+        task = expert_segment(env, horizon, frameskip, seed)
         seed += 1
         if task is not None:
             tasks.append(task)

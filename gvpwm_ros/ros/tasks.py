@@ -24,9 +24,9 @@ def _taskset(env: str, horizon: int, taskset_dir: str) -> tuple[Task, ...]:
 
 def task_from_seed(env: str, horizon: int, seed: int, frameskip: int = 5) -> Task:
     """The expert segment of ``seed`` as a task (what the task sets are made of); ValueError if unsuitable."""
-    from gvpwm_ros.data.tasks import _expert_segment  # the task sets' own maker; no public single-seed entry yet
+    from gvpwm_ros.data.tasks import expert_segment  # the task sets' own maker
 
-    task = _expert_segment(env, horizon, frameskip, seed)
+    task = expert_segment(env, horizon, frameskip, seed)
     if task is None:
         raise ValueError(f"seed {seed} gives no suitable {env} T={horizon} task (the block barely moves or the "
                          f"goal is already reached); try another seed")

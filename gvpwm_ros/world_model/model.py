@@ -16,7 +16,7 @@ from gvpwm_ros.world_model.keypoints import KeypointDecoder, KeypointEncoder, re
 from gvpwm_ros.world_model.predictor import Predictor
 
 CHECKPOINT_FORMAT = "gvpwm-world-model"
-CHECKPOINT_VERSION = 1
+CHECKPOINT_VERSION = 2  # 2: sub-pixel decoder
 
 
 class WorldModel(nn.Module):

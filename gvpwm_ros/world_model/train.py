@@ -1,6 +1,7 @@
 """Training of the world model in two stages, as the paper requires a frozen encoder:
 
-1. the keypoint autoencoder on single frames (E_phi and a decoder for pictures);
+1. the keypoint autoencoder on single frames (E_phi and a decoder for pictures), with the simulator's pose as an
+   optional privileged target of a linear head on the keypoints (pose_head.py says why);
 2. E_phi frozen: every frame is encoded once, then f_psi learns multi-step rollouts on those latents.
 
 Seeded, resumable from its checkpoint, JSONL logs, periodic checkpoints, tqdm progress, PNG plots at the end.
@@ -22,6 +23,7 @@ from gvpwm_ros.data.dataset import Dataset, load_dataset
 from gvpwm_ros.world_model.config import WorldModelConfig
 from gvpwm_ros.world_model.keypoints import reconstruction_loss, to_float_images
 from gvpwm_ros.world_model.model import WorldModel, load_checkpoint, save_checkpoint
+from gvpwm_ros.world_model.pose_head import PoseHead, frame_pose_targets
 
 
 @dataclass
@@ -44,6 +46,9 @@ class TrainConfig:
     ae_lr: float = 1e-3
     predictor_batch: int = 256
     predictor_lr: float = 5e-4
+    pose_weight: float = 1.0
+    """Stage 1 only: weight of the privileged pose target (world_model/pose_head.py: a linear head reads the
+    simulator's pose from the keypoints). 0 trains the autoencoder on reconstruction alone."""
     rollout: int = 10
     """Autoregressive steps in the predictor's training windows."""
     rollout_discount: float = 0.95
@@ -78,8 +83,11 @@ def train_autoencoder(model: WorldModel, data: Dataset, cfg: TrainConfig, log: L
                       state: dict) -> None:
     """Stage 1: reconstruct random frames through the keypoint bottleneck, under a wall-clock budget."""
     rng = np.random.default_rng(cfg.seed)
+    head = PoseHead(model.cfg.keypoints, frame_pose_targets(data, np.arange(1)).shape[1])
+    if "pose_head" in state:
+        head.load_state_dict(state["pose_head"])
     params = list(model.encoder.parameters()) + list(model.decoder.parameters())
-    opt = torch.optim.AdamW(params, lr=cfg.ae_lr, weight_decay=1e-4)
+    opt = torch.optim.AdamW(params + list(head.parameters()), lr=cfg.ae_lr, weight_decay=1e-4)
     if "ae_opt" in state:
         opt.load_state_dict(state["ae_opt"])
     budget = cfg.ae_minutes * 60
@@ -95,8 +103,11 @@ def train_autoencoder(model: WorldModel, data: Dataset, cfg: TrainConfig, log: L
         for g in opt.param_groups:
             g["lr"] = _cosine(step, est_total, cfg.ae_lr)
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
-            decoded = model.decoder(model.encoder(images))
-        loss = reconstruction_loss(decoded.float(), images, model.cfg.ink_weight, model.cfg.colour_weight)
+            keypoints = model.encoder(images)
+            decoded = model.decoder(keypoints)
+        recon = reconstruction_loss(decoded.float(), images, model.cfg.ink_weight, model.cfg.colour_weight)
+        pose = ((head(keypoints.float()) - torch.from_numpy(frame_pose_targets(data, idx))) ** 2).mean()
+        loss = recon + cfg.pose_weight * pose
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(params, 1.0)
@@ -108,16 +119,19 @@ def train_autoencoder(model: WorldModel, data: Dataset, cfg: TrainConfig, log: L
         if step == 50:  # from the measured speed, how many steps the budget allows (sets the cosine schedule)
             est_total = int(budget / (spent / 50))
         if step % 50 == 0 or spent >= budget:
-            log(stage="ae", step=step, seconds=round(spent, 1), loss=float(loss.detach()), lr=opt.param_groups[0]["lr"])
-            bar.set_postfix(loss=f"{float(loss.detach()):.5f}")
+            log(stage="ae", step=step, seconds=round(spent, 1), loss=float(loss.detach()), recon=float(recon.detach()),
+                pose=float(pose.detach()), lr=opt.param_groups[0]["lr"])
+            bar.set_postfix(recon=f"{float(recon.detach()):.5f}", pose=f"{float(pose.detach()):.5f}")
         if time.time() - last_ckpt > cfg.checkpoint_every_s:
-            state.update(ae_step=step, ae_seconds=spent, ae_total_estimate=est_total, ae_opt=opt.state_dict())
+            state.update(ae_step=step, ae_seconds=spent, ae_total_estimate=est_total, ae_opt=opt.state_dict(),
+                         pose_head=head.state_dict())
             save_checkpoint(model, ckpt, {"train": state_for_meta(state, cfg)})
             torch.save({k: v for k, v in state.items()}, ckpt.with_suffix(".state"))
             last_ckpt = time.time()
     bar.close()
     state.update(ae_step=step, ae_seconds=spent, ae_total_estimate=est_total, ae_done=True)
     state.pop("ae_opt", None)
+    state.pop("pose_head", None)  # its job ends with stage 1
 
 
 @torch.no_grad()
@@ -213,7 +227,7 @@ def train_predictor(model: WorldModel, train: Dataset, val: Dataset, cfg: TrainC
 
 
 def state_for_meta(state: dict, cfg: TrainConfig) -> dict:
-    return {"config": asdict(cfg), **{k: v for k, v in state.items() if not k.endswith("_opt")}}
+    return {"config": asdict(cfg), **{k: v for k, v in state.items() if not k.endswith("_opt") and k != "pose_head"}}
 
 
 def train(cfg: TrainConfig) -> Path:
