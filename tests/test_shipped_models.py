@@ -19,7 +19,7 @@ def fresh_expert_frames(env: str, episodes: int = 4, steps: int = 150) -> list[d
     return [rollout_episode(env, FRESH_SEEDS + i, steps, expert_fraction=1.0, resolution=64) for i in range(episodes)]
 
 
-@pytest.mark.parametrize("env", ["pusht"])  # Wall: no shipped world model yet (see issue 3 notes)
+@pytest.mark.parametrize("env", ["pusht", "wall"])
 def test_shipped_world_model_matches_its_manifest(env):
     torch.set_num_threads(1)
     manifest = json.loads((CKPT / f"{env}_wm.json").read_text())

@@ -180,3 +180,14 @@ def test_wall_pose_targets_carry_each_frames_episode_layout(tmp_path):
     episode = np.repeat(np.arange(len(data.episode_start)), data.episode_length)
     np.testing.assert_allclose((targets[:, 2:] + 1) * CANVAS / 2, data.layouts[episode], atol=1e-4)
     np.testing.assert_allclose((targets[:, :2] + 1) * CANVAS / 2, data.state[:, :2], atol=1e-4)
+
+
+def test_wm_eval_horizons_fit_the_episodes():
+    """Wall's 120-step episodes hold 22 model steps after a 3-frame history: the longest horizon is replaced."""
+    from gvpwm_ros.world_model.evaluate import rollout_horizons
+
+    assert rollout_horizons(401, 3, 5) == (1, 5, 10, 25)
+    assert rollout_horizons(121, 3, 5) == (1, 5, 10, 22)
+    assert rollout_horizons(126, 3, 5) == (1, 5, 10, 23)
+    with pytest.raises(ValueError, match="history"):
+        rollout_horizons(10, 3, 5)

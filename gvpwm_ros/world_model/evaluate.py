@@ -123,6 +123,16 @@ def load_probe(path: Path) -> Probe:
     return probe
 
 
+def rollout_horizons(episode_frames: int, history: int, frameskip: int) -> tuple[int, ...]:
+    """HORIZONS that fit in an episode of `episode_frames` frames after an H-frame history; if the longest does not
+    fit (Wall's 120-step episodes hold 22 model steps after the history), the longest that does replaces it."""
+    longest = (episode_frames - 1) // frameskip - (history - 1)  # window_starts needs (H + n - 1) k < frames
+    if longest < 1:
+        raise ValueError(f"episodes of {episode_frames} frames hold no {history}-frame history and a model step")
+    fitting = tuple(n for n in HORIZONS if n <= longest)
+    return fitting if max(HORIZONS) in fitting else (*fitting, longest)
+
+
 @torch.no_grad()
 def evaluate(cfg: EvalConfig, model: WorldModel | None = None, probe_out: Path | None = None) -> dict:
     torch.set_num_threads(cfg.threads)
@@ -151,7 +161,9 @@ def evaluate(cfg: EvalConfig, model: WorldModel | None = None, probe_out: Path |
     result: dict = {"env": env, "checkpoint": cfg.checkpoint, "eval_config": asdict(cfg),
                     "heldout_frames": int(len(held.obs)), "frozen_probe": _summary(pose_errors(env, frozen, held.state))}
     # 3. Open-loop rollouts from real 3-frame histories of held-out expert windows.
-    h, k, n_max = model.history, model.frameskip, max(HORIZONS)
+    h, k = model.history, model.frameskip
+    horizons = rollout_horizons(int(held.episode_length.max()), h, k)
+    n_max = max(horizons)
     starts = held.window_starts(h + n_max, k)
     starts = np.sort(rng.choice(starts, min(cfg.windows, len(starts)), replace=False))
     frames = starts[:, None] + k * np.arange(h + n_max)[None]
@@ -162,7 +174,7 @@ def evaluate(cfg: EvalConfig, model: WorldModel | None = None, probe_out: Path |
     pred = model.rollout(z[:, :h], a[:, : h - 1], a[:, h - 1:])  # (W, 25, D)
     v = model.visual_dim
     rollouts = {}
-    for n in HORIZONS:
+    for n in horizons:
         true_z, last_z = z[:, h - 1 + n, :v], z[:, h - 1, :v]
         true_state, last_state = held.state[frames[:, h - 1 + n]], held.state[frames[:, h - 1]]
         pose_pred = probe(pred[:, n - 1, :v]).numpy()
