@@ -127,6 +127,9 @@ class PlannerNode(Node):
         if (self.task is None or task_id != self.task.task_id or self.worker.current_generation() != self.generation
                 or key in self.answered or step >= self.task.horizon):
             return  # not ready yet (kept as latest), already answered (a re-sent observation), or the final one
+        if (self.action_pub.get_subscription_count() < self.p.wait_for_subscribers
+                or self.status_pub.get_subscription_count() < self.p.wait_for_subscribers - 1):
+            return  # the recorder has not matched our publishers yet: answering now would leave commands unrecorded
         with self.lock:
             self.answered.add(key)
             self.history.add_observation(step, pixels, proprio)

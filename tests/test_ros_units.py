@@ -225,3 +225,21 @@ def test_tasks_from_a_seed_are_found_again_by_their_id():
     assert find_task(shipped.task_id, "pusht", 25).task_id == shipped.task_id
     with pytest.raises(ValueError, match="does not name a seed"):
         find_task("somebody-elses-task", "pusht", 25)
+
+
+def test_launch_makes_sim_and_planner_wait_for_the_recorder(tmp_path):
+    """With a recorder, sim_node waits for 2 observation subscribers and planner_node answers only once its action
+    topic has the sim's and the recorder's subscriptions (else a bag can miss the first commands)."""
+    from gvpwm_ros.ros.launch import Launch
+
+    import yaml
+
+    def waits(text: str) -> dict:
+        launch = Launch(parse_config(text))  # kept alive: its temporary folder holds the parameter files
+        commands = dict(launch.commands())
+        return {name: yaml.safe_load(open(argv[argv.index("--params-file") + 1]).read())["/**"]["ros__parameters"]
+                .get("wait_for_subscribers") for name, argv in commands.items()}
+
+    recorded = waits(f"launch:\n  record: {tmp_path / 'bag'}\nnodes:\n  sim_node: {{}}\n  planner_node: {{}}\n")
+    assert recorded["sim_node"] == 2 and recorded["planner_node"] == 2
+    assert waits("nodes:\n  planner_node: {}\n")["planner_node"] == 0

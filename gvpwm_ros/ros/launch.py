@@ -176,6 +176,9 @@ class Launch:
         sim = next((params for name, params in plan if name == "sim_node"), None)
         if sim is not None and "wait_for_subscribers" not in sim:  # the planner's and the recorder's subscriptions
             sim["wait_for_subscribers"] = int("planner_node" in self.config.nodes) + int(bool(self.config.record))
+        planner = next((params for name, params in plan if name == "planner_node"), None)
+        if planner is not None and "wait_for_subscribers" not in planner:  # the sim's and the recorder's
+            planner["wait_for_subscribers"] = int(sim is not None) + int(bool(self.config.record))
         if self.config.record:
             bag = Path(self.config.record).resolve()
             if bag.exists():

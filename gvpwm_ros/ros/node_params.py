@@ -54,6 +54,9 @@ PLANNER_NODE = (
     Param("resolution", 64, "expected side of the observation images, pixels; other sizes are rejected"),
     Param("torch_threads", 1, "torch intra-op threads for the solves (0: torch's default). 1 is fastest on "
           "a loaded 2-core machine"),
+    Param("wait_for_subscribers", 0, "answer observations only once action has this many subscribers and "
+          "planner_status one fewer (gvpwm launch sets sim_node + recorder), so a bag holds every command; "
+          "lockstep sim_node re-sends unanswered observations"),
     Param("publish_imagined", False, "publish the decoded imagined frames of each GVP-WM solve on imagined"),
 )
 
