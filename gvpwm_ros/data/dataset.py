@@ -64,6 +64,10 @@ class Dataset:
                        np.concatenate([[0], np.cumsum(lengths)[:-1]]), lengths, self.seeds[keep], self.kinds[keep],
                        self.layouts[keep])
 
+    def episode_of(self, frames: np.ndarray) -> np.ndarray:
+        """Index of the episode each frame belongs to."""
+        return np.searchsorted(self.episode_start, frames, side="right") - 1
+
     def window_starts(self, num_frames: int, frameskip: int = 5, stride: int = 1) -> np.ndarray:
         """First frames of every window of `num_frames` frames at `frameskip` that fits inside one episode."""
         span = (num_frames - 1) * frameskip  # env steps from the first to the last frame of the window

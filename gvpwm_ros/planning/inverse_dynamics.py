@@ -199,10 +199,6 @@ def load_idm(path: str | Path, map_location: str | torch.device = "cpu") -> Inve
     return model.to(map_location).eval()
 
 
-def _episode_of(data: Dataset, starts: np.ndarray) -> np.ndarray:
-    return np.searchsorted(data.episode_start, starts, side="right") - 1
-
-
 def _batch(data: Dataset, starts: np.ndarray, frameskip: int, device: torch.device) -> tuple[torch.Tensor, ...]:
     w = data.windows(starts, num_frames=2, frameskip=frameskip)
     return (torch.from_numpy(w["obs"][:, 0]).to(device), torch.from_numpy(w["obs"][:, 1]).to(device),
@@ -256,7 +252,7 @@ def train_idm(data: Dataset, cfg: IDMConfig, tcfg: IDMTrainConfig, out: str | Pa
     else:
         n_eps = len(data.episode_start)
         held = max(1, int(round(tcfg.val_fraction * n_eps))) if n_eps > 1 and tcfg.val_fraction > 0 else 0
-        is_val = _episode_of(data, starts) >= n_eps - held
+        is_val = data.episode_of(starts) >= n_eps - held
         val_set, val_starts, starts = data, starts[is_val], starts[~is_val]
     if len(starts) == 0:
         raise ValueError(f"no training windows: episodes must be longer than frameskip {cfg.frameskip} steps")

@@ -45,8 +45,7 @@ def frame_pose_targets(data, frames: np.ndarray) -> np.ndarray:
     env = data.meta["env"]
     layout = None
     if env == "wall":
-        episode = np.searchsorted(data.episode_start, frames, side="right") - 1
-        layout = data.layouts[episode]
+        layout = data.layouts[data.episode_of(frames)]
     return pose_targets(data.state[frames], env, layout)
 
 
