@@ -44,6 +44,9 @@ def main() -> None:
         meta = json.loads((Path(train["config"][key]) / "meta.json").read_text())
         datasets[key] = {"path": train["config"][key], "split": meta["collect"]["split"],
                          "episodes": meta["episodes"], "collect": meta["collect"]}
+    encoder_train = train
+    if train.get("encoder_from"):  # stage 1 ran in another run: its figures come from that checkpoint
+        encoder_train = torch.load(train["encoder_from"], weights_only=True)["meta"].get("train", {})
     result = json.loads(args.eval.read_text())
     manifest = {
         "checkpoint": ckpt.name, "sha256": hashlib.sha256(ckpt.read_bytes()).hexdigest(),
@@ -53,7 +56,8 @@ def main() -> None:
         "data": datasets,
         "seed_ranges": "train seeds 0.., val 1,000,000.., test 2,000,000.. (episode i of a split: base + i); "
                        "task sets 2,500,000 + 1000 T ..",
-        "training": {"ae_seconds": round(train.get("ae_seconds", 0), 1), "ae_steps": train.get("ae_step"),
+        "training": {"encoder_from": train.get("encoder_from"),
+                     "ae_seconds": round(encoder_train.get("ae_seconds", 0), 1), "ae_steps": encoder_train.get("ae_step"),
                      "predictor_seconds": round(train.get("predictor_seconds", 0), 1),
                      "predictor_step_of_best_val": train.get("predictor_step"), "best_val": train.get("best_val"),
                      "machine": f"{platform.machine()}, 2 CPU cores, no GPU", "torch": torch.__version__},

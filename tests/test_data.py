@@ -39,6 +39,17 @@ def test_dataset_format_and_windows(pusht_data):
     assert np.isfinite(w["action"]).all()
 
 
+def test_loading_without_frames_reads_them_shard_by_shard(pusht_data):
+    full, lean = load_dataset(pusht_data), load_dataset(pusht_data, with_obs=False)
+    assert lean.obs is None and lean.num_frames == full.num_frames == len(full.obs)
+    assert np.array_equal(lean.proprio, full.proprio) and np.array_equal(lean.episode_start, full.episode_start)
+    blocks = list(lean.iter_obs())
+    assert len(blocks) == 2 and np.array_equal(np.concatenate(blocks), full.obs)
+    assert [b.shape for b in full.iter_obs()] == [full.obs.shape]
+    with pytest.raises(ValueError, match="with_obs=True"):
+        lean.select(("expert",))
+
+
 def test_frames_match_states(pusht_data):
     data = load_dataset(pusht_data)
     env = make("pusht", resolution=64)

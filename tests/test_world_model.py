@@ -1,5 +1,6 @@
 """World model: shapes and contracts planners rely on, checkpoints, and a tiny end-to-end training run."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -111,6 +112,19 @@ def test_tiny_training_run_end_to_end(tmp_path):
     train(cfg)
     assert ckpt.stat().st_mtime_ns == before
 
+    # A fresh predictor on the frozen encoder (stage 1 skipped): the encoder is bit-identical, the predictor new.
+    again = dataclasses.replace(cfg, out=str(tmp_path / "again"), encoder_from=str(ckpt), model={"dropout": 0.1},
+                                window_stride=5)
+    model2, meta2 = load_checkpoint(train(again))
+    assert meta2["train"]["encoder_from"] == str(ckpt) and model2.cfg.dropout == 0.1
+    assert all(torch.equal(a, b) for a, b in zip(model.encoder.state_dict().values(),
+                                                  model2.encoder.state_dict().values()))
+    assert not all(torch.equal(a, b) for a, b in zip(model.predictor.state_dict().values(),
+                                                      model2.predictor.state_dict().values()))
+    assert {json.loads(x)["stage"] for x in (tmp_path / "again" / "log.jsonl").read_text().splitlines()} == {"predictor"}
+    with pytest.raises(ValueError, match="only predictor fields"):
+        train(dataclasses.replace(again, out=str(tmp_path / "bad"), model={"keypoints": 8}))
+
 
 def test_pose_targets_are_bounded_and_a_linear_head_reads_rigid_keypoints_exactly():
     """Why the head is linear: keypoints fixed on a rigid body give its position and cos/sin angle linearly."""
@@ -191,3 +205,21 @@ def test_wm_eval_horizons_fit_the_episodes():
     assert rollout_horizons(126, 3, 5) == (1, 5, 10, 23)
     with pytest.raises(ValueError, match="history"):
         rollout_horizons(10, 3, 5)
+
+
+def test_latent_table_encodes_only_the_frames_asked_for(tmp_path):
+    from gvpwm_ros.data.dataset import load_dataset
+    from gvpwm_ros.world_model.train import TrainConfig, latent_table
+
+    collect(CollectConfig(env="pusht", episodes=3, steps=30, shard_size=2, workers=1, resolution=32), tmp_path,
+            progress=False)
+    model = small_model().eval()
+    full = latent_table(model, load_dataset(tmp_path), "full")
+    frames = np.array([0, 5, 30, 31, 62, 90])  # across both shards
+    part = latent_table(model, load_dataset(tmp_path, with_obs=False), "part", frames=frames)
+    V = model.visual_dim
+    np.testing.assert_allclose(part[frames], full[frames], atol=1e-6)
+    rest = np.setdiff1d(np.arange(len(full)), frames)
+    assert np.isnan(part[rest, :V]).all() and np.array_equal(part[:, V:], full[:, V:])
+    with pytest.raises(ValueError, match="window_stride"):
+        TrainConfig(window_stride=0)

@@ -18,6 +18,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--pose-weight", type=float, default=1.0,
                         help="stage 1 weight of the privileged pose target (linear head on the keypoints, "
                              "world_model/pose_head.py); 0 = reconstruction only (default 1)")
+    parser.add_argument("--encoder-from", default="",
+                        help="reuse this checkpoint's frozen encoder: skip stage 1, train a fresh predictor")
+    parser.add_argument("--window-stride", type=int, default=1,
+                        help="predictor windows start every N env steps (frameskip: 5x less encoding)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
     parser.add_argument("--model", default="{}", help='WorldModelConfig overrides as JSON, e.g. \'{"keypoints": 16}\'')
@@ -34,7 +38,8 @@ def main(args: argparse.Namespace) -> int:
         raise ValueError(f"--model must be a JSON object: {exc}") from exc
     cfg = TrainConfig(env=args.env, data=args.data, val=args.val, out=args.out, seed=args.seed,
                       ae_minutes=args.ae_minutes, pose_weight=args.pose_weight, predictor_minutes=args.predictor_minutes, threads=args.threads,
-                      bf16=not args.no_bf16, model=overrides)
+                      bf16=not args.no_bf16, model=overrides, encoder_from=args.encoder_from,
+                      window_stride=args.window_stride)
     ckpt = train(cfg)
     for path in plot_run(args.out, args.val):
         print(f"wrote {path}")

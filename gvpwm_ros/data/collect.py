@@ -181,7 +181,7 @@ def _summarise(out: Path, cfg: CollectConfig, elapsed: float, new_steps: int) ->
         "shards": [shard_name(i) for i in range((cfg.episodes + cfg.shard_size - 1) // cfg.shard_size)],
     }
     (out / "meta.json").write_text(json.dumps(meta))  # lets load_dataset read the shards
-    data = load_dataset(out, with_stats=False)
+    data = load_dataset(out, with_stats=False, with_obs=False)  # 22 GB of frames for 4,500 Push-T episodes
     valid = np.isfinite(data.action[:, 0])
     act, prop = data.action[valid].astype(np.float64), data.proprio.astype(np.float64)
     meta["stats"] = {
@@ -191,7 +191,7 @@ def _summarise(out: Path, cfg: CollectConfig, elapsed: float, new_steps: int) ->
         "proprio_mean": prop.mean(0).tolist(), "proprio_std": prop.std(0).tolist(),
     }
     meta["episodes"] = {
-        "count": int(len(data.seeds)), "frames": int(len(data.obs)),
+        "count": int(len(data.seeds)), "frames": data.num_frames,
         "kinds": {k: int((data.kinds == k).sum()) for k in EPISODE_KINDS[cfg.env]},
     }
     meta["size_bytes"] = int(sum(f.stat().st_size for f in out.glob("*.npz")))

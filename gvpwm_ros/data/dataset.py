@@ -25,6 +25,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Iterator
 
 import numpy as np
 
@@ -38,10 +39,11 @@ def shard_name(index: int) -> str:
 
 @dataclass
 class Dataset:
-    """A whole dataset in memory (frames are uint8: 12 KB each at 64 x 64)."""
+    """A whole dataset in memory (frames are uint8: 12 KB each at 64 x 64), or everything but the frames
+    (`load_dataset(..., with_obs=False)`: obs is None and `iter_obs()` reads them shard by shard)."""
 
     meta: dict
-    obs: np.ndarray
+    obs: np.ndarray | None
     proprio: np.ndarray
     state: np.ndarray
     action: np.ndarray
@@ -50,6 +52,8 @@ class Dataset:
     seeds: np.ndarray
     kinds: np.ndarray
     layouts: np.ndarray
+    path: Path | None = None
+    """The folder it was loaded from (None for a selection, which holds its frames in memory)."""
 
     @property
     def stats(self) -> dict:
@@ -60,9 +64,25 @@ class Dataset:
         keep = np.isin(self.kinds, kinds)
         frames = np.concatenate([np.arange(s, s + n) for s, n in zip(self.episode_start[keep], self.episode_length[keep])])
         lengths = self.episode_length[keep]
+        if self.obs is None:
+            raise ValueError("select() needs the frames in memory: load the dataset with with_obs=True")
         return Dataset(self.meta, self.obs[frames], self.proprio[frames], self.state[frames], self.action[frames],
                        np.concatenate([[0], np.cumsum(lengths)[:-1]]), lengths, self.seeds[keep], self.kinds[keep],
                        self.layouts[keep])
+
+    @property
+    def num_frames(self) -> int:
+        return len(self.proprio)
+
+    def iter_obs(self) -> Iterator[np.ndarray]:
+        """The frames in order, one shard's (F_shard, R, R, 3) block at a time: what a dataset too large for memory
+        (4,500 Push-T episodes are 22 GB of frames) is encoded with."""
+        if self.obs is not None:
+            yield self.obs
+            return
+        for name in self.meta["shards"]:
+            with np.load(self.path / name) as z:
+                yield z["obs"]
 
     def episode_of(self, frames: np.ndarray) -> np.ndarray:
         """Index of the episode each frame belongs to."""
@@ -84,8 +104,9 @@ class Dataset:
                 "action": action}
 
 
-def load_dataset(path: str | Path, with_stats: bool = True) -> Dataset:
-    """Load a dataset folder written by `gvpwm data collect`, checking its format."""
+def load_dataset(path: str | Path, with_stats: bool = True, with_obs: bool = True) -> Dataset:
+    """Load a dataset folder written by `gvpwm data collect`, checking its format. with_obs=False skips the frames
+    (obs is None; Dataset.iter_obs reads them shard by shard)."""
     path = Path(path)
     meta_path = path / "meta.json"
     if not meta_path.exists():
@@ -100,10 +121,10 @@ def load_dataset(path: str | Path, with_stats: bool = True) -> Dataset:
         shard = path / name
         if not shard.exists():
             raise FileNotFoundError(f"{shard} missing: the collection did not finish; run the same collect again")
-        with np.load(shard) as z:
-            parts.append({k: z[k] for k in z.files})
+        with np.load(shard) as z:  # uncompressed npz: a key not asked for is never read
+            parts.append({k: z[k] for k in z.files if with_obs or k != "obs"})
     cat = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     lengths = cat["lengths"]
-    return Dataset(meta, cat["obs"], cat["proprio"], cat["state"], cat["action"],
+    return Dataset(meta, cat.get("obs"), cat["proprio"], cat["state"], cat["action"],
                    np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64), lengths, cat["seeds"],
-                   cat["kinds"], cat["layouts"])
+                   cat["kinds"], cat["layouts"], path)

@@ -51,6 +51,10 @@ class TrainConfig:
     simulator's pose from the keypoints). 0 trains the autoencoder on reconstruction alone."""
     rollout: int = 10
     """Autoregressive steps in the predictor's training windows."""
+    window_stride: int = 1
+    """Predictor training windows start every `window_stride` env steps of an episode. Windows one step apart are
+    near duplicates; with window_stride = frameskip only every frameskip-th frame is ever encoded, which makes a
+    dataset 5x larger as cheap to encode (encoding runs at ~1,000 frames/s here)."""
     rollout_discount: float = 0.95
     """Weight of rollout step k is discount^k."""
     proprio_loss_weight: float = 0.2
@@ -62,6 +66,14 @@ class TrainConfig:
     checkpoint_every_s: float = 300.0
     model: dict = field(default_factory=dict)
     """WorldModelConfig overrides (e.g. {"keypoints": 16})."""
+    encoder_from: str = ""
+    """A world-model checkpoint whose pre-trained encoder (with its decoder, config and normalisation statistics)
+    is reused frozen: stage 1 is skipped and a fresh predictor trains, e.g. on more data. Only predictor fields
+    (hidden, layers, dropout) may then be overridden in `model`."""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.window_stride, int) or self.window_stride < 1:
+            raise ValueError(f"window_stride must be a positive int, got {self.window_stride!r}")
 
 
 class Logger:
@@ -148,9 +160,18 @@ def encode_frames(model: WorldModel, obs: np.ndarray, batch: int = 128, desc: st
     return out
 
 
-def latent_table(model: WorldModel, data: Dataset, desc: str, bf16: bool = False) -> np.ndarray:
-    """(F, D) full latents of every frame: frozen keypoints + normalised proprio."""
-    visual = encode_frames(model, data.obs, desc=desc, bf16=bf16)
+def latent_table(model: WorldModel, data: Dataset, desc: str, bf16: bool = False,
+                 frames: np.ndarray | None = None) -> np.ndarray:
+    """(F, D) full latents of every frame: frozen keypoints + normalised proprio, encoded shard by shard when the
+    frames are not in memory. With `frames` (sorted indices) only those are encoded; the other rows are NaN, so a
+    window that reads one fails loudly instead of training on zeros."""
+    wanted = np.arange(data.num_frames) if frames is None else np.asarray(frames)
+    visual = np.full((data.num_frames, model.visual_dim), np.nan, dtype=np.float32)
+    offset = 0
+    for obs in data.iter_obs():
+        local = wanted[(wanted >= offset) & (wanted < offset + len(obs))] - offset
+        visual[local + offset] = encode_frames(model, obs[local] if len(local) < len(obs) else obs, desc=desc, bf16=bf16)
+        offset += len(obs)
     proprio = model.encode_proprio(torch.from_numpy(data.proprio)).numpy()
     return np.concatenate([visual, proprio], axis=1)
 
@@ -175,11 +196,13 @@ def train_predictor(model: WorldModel, train: Dataset, val: Dataset, cfg: TrainC
     """Stage 2: f_psi on frozen latents, best validation checkpoint kept."""
     torch.manual_seed(cfg.seed + 1)
     rng = np.random.default_rng(cfg.seed + 1)
-    z_train = torch.from_numpy(latent_table(model, train, "encode train", bf16=cfg.bf16))
-    z_val = torch.from_numpy(latent_table(model, val, "encode val", bf16=cfg.bf16))
     n = model.history + cfg.rollout
     k = model.frameskip
-    starts = train.window_starts(n, k)
+    starts = train.window_starts(n, k, stride=cfg.window_stride)
+    # Only the frames some window reads are encoded (with window_stride = frameskip, every frameskip-th one).
+    used = np.unique(starts[:, None] + k * np.arange(n)[None])
+    z_train = torch.from_numpy(latent_table(model, train, "encode train", bf16=cfg.bf16, frames=used))
+    z_val = torch.from_numpy(latent_table(model, val, "encode val", bf16=cfg.bf16))
     val_starts = val.window_starts(n, k)[:: 7][:4096]
 
     def batch(data: Dataset, z_all: torch.Tensor, idx: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
@@ -230,6 +253,24 @@ def state_for_meta(state: dict, cfg: TrainConfig) -> dict:
     return {"config": asdict(cfg), **{k: v for k, v in state.items() if not k.endswith("_opt") and k != "pose_head"}}
 
 
+PREDICTOR_FIELDS = ("hidden", "layers", "dropout")
+
+
+def predictor_on_encoder(cfg: TrainConfig) -> tuple[WorldModel, dict]:
+    """A model with cfg.encoder_from's encoder and decoder (stage 1 done) and a freshly initialised predictor."""
+    source, _ = load_checkpoint(cfg.encoder_from)
+    if source.cfg.env != cfg.env:
+        raise ValueError(f"{cfg.encoder_from} is a {source.cfg.env} model, not {cfg.env}")
+    bad = sorted(set(cfg.model) - set(PREDICTOR_FIELDS))
+    if bad:
+        raise ValueError(f"with an encoder from {cfg.encoder_from}, only predictor fields {PREDICTOR_FIELDS} can be "
+                         f"overridden, got {bad}")
+    model = WorldModel(WorldModelConfig(**{**source.cfg.to_dict(), **cfg.model}))
+    model.encoder.load_state_dict(source.encoder.state_dict())
+    model.decoder.load_state_dict(source.decoder.state_dict())
+    return model, {"started": time.strftime("%Y-%m-%d %H:%M:%S"), "ae_done": True, "encoder_from": cfg.encoder_from}
+
+
 def train(cfg: TrainConfig) -> Path:
     """Both stages; resumes stage 1 from `out/model.pt` + `model.state`, and skips it once done."""
     torch.manual_seed(cfg.seed)
@@ -238,15 +279,20 @@ def train(cfg: TrainConfig) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     log = Logger(out / "log.jsonl")
     ckpt = out / "model.pt"
-    train_data = load_dataset(cfg.data)
+    state_path = ckpt.with_suffix(".state")
+    saved = torch.load(state_path, weights_only=True) if ckpt.exists() and state_path.exists() else None
+    # Stage 2 needs latents only: without stage 1 to run, frames are encoded shard by shard, never all in memory.
+    needs_frames = not (cfg.encoder_from or (saved or {}).get("ae_done"))
+    train_data = load_dataset(cfg.data, with_obs=needs_frames)
     val_data = load_dataset(cfg.val)
     if train_data.meta["env"] != cfg.env:
         raise ValueError(f"{cfg.data} holds {train_data.meta['env']} data, not {cfg.env}")
-    state_path = ckpt.with_suffix(".state")
-    if ckpt.exists() and state_path.exists():
+    if saved is not None:
         model, _ = load_checkpoint(ckpt)
         model.requires_grad_(True)
-        state = torch.load(state_path, weights_only=True)
+        state = saved
+    elif cfg.encoder_from:
+        model, state = predictor_on_encoder(cfg)
     else:
         stats = train_data.stats
         mcfg = WorldModelConfig(env=cfg.env, resolution=train_data.meta["resolution"],
