@@ -75,6 +75,38 @@ def test_mse_alignment_and_switched_off_video_loss():
     assert float(off["cost_video"]) == 0.0
 
 
+def test_costs_compare_the_proprio_position_when_the_targets_carry_it():
+    model, sub, Z, actions, lam = tiny_problem()  # latent [x, y | p]; Z[-1] = [2, 1, .5], Z[0] = [1, 1, 0]
+    sub = dataclasses.replace(sub, video_target=torch.tensor([[3.0, 0.0, 2.0]]), z_goal=torch.tensor([2.0, 3.0, 1.5]))
+    terms = augmented_lagrangian_terms(model, GVPWMConfig(alignment="mse"), sub, Z, actions, lam, rho=4.0)
+    assert float(terms["L_goal"]) == pytest.approx((0.0**2 + 2.0**2 + 1.0**2) / 3)
+    assert float(terms["L_vid"]) == pytest.approx(((1 - 3) ** 2 + (1 - 0) ** 2 + (0 - 2) ** 2) / 3)
+
+
+class ReadoutToy(ToyWorldModel):
+    """A toy with a proprio readout: the proprio position is read from the visual latent as 0.5 * x - y."""
+
+    readout_dim = 1
+
+    def proprio_position(self, z_visual: torch.Tensor) -> torch.Tensor:
+        return 0.5 * z_visual[..., :1] - z_visual[..., 1:2]
+
+
+def test_align_proprio_reads_the_position_from_the_goal_and_video_frames():
+    model = ReadoutToy(torch.tensor([[1.0, 0.0], [0.0, 1.0], [0.5, -1.0]]), visual_dim=2)
+    video = frames([[0.0, 0.0], [0.5, 0.2], [1.0, 0.4]])
+    planner = GVPWMPlanner(model, dataclasses.replace(FAST, alignment="mse", align_proprio=True))
+    planner.reset(PlanningProblem(goal_image=frame([1.0, 0.4]), horizon=2, video_plan=video))
+    assert planner.W == 3
+    torch.testing.assert_close(planner.z_goal, torch.tensor([1.0, 0.4, 0.1]), atol=1e-3, rtol=0)
+    torch.testing.assert_close(planner.z_vid[:, 2], torch.tensor([0.0, 0.05, 0.1]), atol=1e-3, rtol=0)
+    result = planner.plan(History(frame([0.0, 0.0])[None], np.zeros((1, 1)), np.zeros((0, 1, 2))), 0)
+    assert np.isfinite(result.actions).all()
+    with pytest.raises(ValueError, match="proprio readout"):  # a model without one
+        GVPWMPlanner(ToyWorldModel(torch.eye(3, 2), visual_dim=2), GVPWMConfig(align_proprio=True)).reset(
+            PlanningProblem(goal_image=frame([1.0, 0.4]), horizon=2, video_plan=video))
+
+
 def test_cosine_alignment_is_invariant_to_the_video_latents_scale():
     model, sub, Z, actions, lam = tiny_problem()
     z_vid = torch.tensor([[3.0, 0.5]])
@@ -106,13 +138,14 @@ def test_constraints_use_the_right_history_windows():
 @pytest.mark.parametrize("cfg", [GVPWMConfig(), GVPWMConfig(alignment="mse"), GVPWMConfig(video_loss=False),
                                  GVPWMConfig(lambda_v=3.0, lambda_g=0.5, lambda_r=0.2)])
 @pytest.mark.parametrize("n", [1, 4])
-def test_closed_form_gradient_matches_autograd(cfg, n):
+@pytest.mark.parametrize("W", [3, 4])  # the costs compare the visual part (3), or visual + proprio position (4)
+def test_closed_form_gradient_matches_autograd(cfg, n, W):
     """The solver's hot path (lagrangian_gradient) is the gradient of the reference augmented_lagrangian_terms."""
     model = HistoryMLPModel(latent_dim=4, visual_dim=3, history=3)
     g = torch.Generator().manual_seed(n)
-    z_vid = torch.randn(n - 1, 3, generator=g) * 2
+    z_vid = torch.randn(n - 1, W, generator=g) * 2
     sub = Subproblem(torch.randn(3, 4, generator=g), torch.randn(2, 2, generator=g),
-                     video_target(z_vid, cfg.alignment), torch.randn(3, generator=g))
+                     video_target(z_vid, cfg.alignment), torch.randn(W, generator=g))
     x = torch.randn(n * 6, generator=g, dtype=torch.float32).requires_grad_(True)
     lam, rho = torch.randn(n, 4, generator=g), 7.0
     low, high = torch.tensor([-1.0, -2.0]), torch.tensor([0.5, 2.0])

@@ -74,6 +74,28 @@ def test_checkpoint_round_trip_and_errors(tmp_path):
         load_checkpoint(pickled)
 
 
+def test_proprio_readout_is_a_least_squares_fit_kept_by_checkpoints(tmp_path):
+    from gvpwm_ros.world_model.model import fit_proprio_readout
+
+    m = small_model()
+    assert m.readout_dim == 0
+    with pytest.raises(ValueError, match="no proprio readout"):
+        m.proprio_position(torch.zeros(1, m.visual_dim))
+    g = torch.Generator().manual_seed(0)
+    visual = torch.rand(500, m.visual_dim, generator=g) * 2 - 1
+    weight, bias = torch.randn(2, m.visual_dim, generator=g), torch.tensor([0.3, -0.2])
+    proprio = torch.cat([visual @ weight.T + bias, torch.randn(500, 2, generator=g)], dim=1)  # position, velocity
+    assert fit_proprio_readout(m, visual, proprio) < 1e-5
+    torch.testing.assert_close(m.proprio_position(visual[:5]), proprio[:5, :2], atol=1e-4, rtol=0)
+    save_checkpoint(m, tmp_path / "m.pt")
+    loaded, _ = load_checkpoint(tmp_path / "m.pt")
+    assert loaded.readout_dim == 2
+    torch.testing.assert_close(loaded.proprio_position(visual[:5]), m.proprio_position(visual[:5]))
+    m.proprio_readout = None  # checkpoints made before the readout load without one
+    save_checkpoint(m, tmp_path / "old.pt")
+    assert load_checkpoint(tmp_path / "old.pt")[0].readout_dim == 0
+
+
 def test_foreground_weights_single_out_the_agent():
     img = torch.ones(1, 3, 4, 4)
     img[0, :, 0, 0] = torch.tensor([119, 136, 153]) / 255  # block grey
@@ -103,8 +125,8 @@ def test_tiny_training_run_end_to_end(tmp_path):
     model, meta = load_checkpoint(ckpt)
     assert model.cfg.resolution == 32 and meta["train"]["ae_done"]
     records = [json.loads(x) for x in (tmp_path / "run" / "log.jsonl").read_text().splitlines()]
-    assert {r["stage"] for r in records} == {"ae", "predictor"}
-    assert all(np.isfinite(r["loss"]) for r in records)
+    assert {r["stage"] for r in records} == {"ae", "predictor", "proprio_readout"} and model.readout_dim == 2
+    assert all(np.isfinite(r["loss"] if "loss" in r else r["rms"]) for r in records)
     paths = plot_run(tmp_path / "run", str(tmp_path / "val"))
     assert all(p.exists() and p.stat().st_size > 1000 for p in paths)
     # Resume: a finished run trains nothing more and keeps its checkpoint.
@@ -121,7 +143,8 @@ def test_tiny_training_run_end_to_end(tmp_path):
                                                   model2.encoder.state_dict().values()))
     assert not all(torch.equal(a, b) for a, b in zip(model.predictor.state_dict().values(),
                                                       model2.predictor.state_dict().values()))
-    assert {json.loads(x)["stage"] for x in (tmp_path / "again" / "log.jsonl").read_text().splitlines()} == {"predictor"}
+    stages = {json.loads(x)["stage"] for x in (tmp_path / "again" / "log.jsonl").read_text().splitlines()}
+    assert stages == {"predictor", "proprio_readout"} and model2.readout_dim == 2
     with pytest.raises(ValueError, match="only predictor fields"):
         train(dataclasses.replace(again, out=str(tmp_path / "bad"), model={"keypoints": 8}))
 
@@ -223,3 +246,14 @@ def test_latent_table_encodes_only_the_frames_asked_for(tmp_path):
     assert np.isnan(part[rest, :V]).all() and np.array_equal(part[:, V:], full[:, V:])
     with pytest.raises(ValueError, match="window_stride"):
         TrainConfig(window_stride=0)
+
+
+def test_learning_rate_follows_the_wall_clock_budget():
+    from gvpwm_ros.world_model.train import _cosine
+
+    assert _cosine(0, 0.0, 1e-3) == pytest.approx(1e-5)  # warm-up
+    assert _cosine(5000, 0.0, 1e-3) == pytest.approx(1e-3)
+    assert _cosine(5000, 0.5, 1e-3) == pytest.approx(5e-4)
+    assert _cosine(49, 0.5, 1e-3) == pytest.approx(5e-4)  # still warming up: the budget does not matter yet
+    # However many steps fit, the rate reaches 0 only when the budget is spent.
+    assert _cosine(10**6, 0.9, 1e-3) > 0 and _cosine(200, 1.0, 1e-3) == pytest.approx(0.0, abs=1e-12)

@@ -97,6 +97,11 @@ class GVPWMConfig:
     """L_vid: "cosine" (||phi(z) - phi(z_vid)||^2 with phi(z) = z / ||z||: scale invariant) or "mse" (the mean
     squared error over the visual entries)."""
 
+    align_proprio: bool = False
+    """Also compare the latent's proprio position (Push-T: the agent; Wall: the dot) in L_vid and L_goal, read from
+    the video frames and the goal image by the world model's proprio readout (a linear map fitted on the training
+    observations). DINO-WM's goal objective is visual + proprio; with keypoint latents the agent is one or two of
+    16 keypoints, so the visual MSE alone lets the agent stray ~50 units from the video's path (measured)."""
     seed: int = 0
     """Seeds the refinement noise and the random initialisation; re-applied at every reset (deterministic tasks)."""
 

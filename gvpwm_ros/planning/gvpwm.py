@@ -8,7 +8,8 @@ A = a_{t..T-1}; the real window z_{t-H+1..t}, a_{t-H+1..t-1} is fixed. The probl
          + sum_{tau=t}^{T-1} (lambda_tau . c_tau + rho / 2 ||c_tau||^2),
     c_tau = z_{tau+1} - f(z_{tau-H+1..tau}, a_{tau-H+1..tau}),
 
-with video and goal costs on the visual part and c_tau on the whole latent. All n constraints are evaluated by one
+with video and goal costs on the compared part of the latent (the visual part, plus the proprio position read from
+the images when align_proprio is on) and c_tau on the whole latent. All n constraints are evaluated by one
 predict call: the H-frame windows of [real history | Z] are unfolded into a batch (no loop over time).
 """
 
@@ -38,9 +39,9 @@ class Subproblem:
     a_hist: torch.Tensor
     """(H - 1, action_dim) executed normalised actions a_{t-H+1..t-1}."""
     video_target: torch.Tensor
-    """(n - 1, visual_dim) video_target(z_vid_{t+1..T-1}): what L_vid compares z_{t+1..T-1} with."""
+    """(n - 1, W) video_target(z_vid_{t+1..T-1}): what L_vid compares z_{t+1..T-1}[:W] with."""
     z_goal: torch.Tensor
-    """(visual_dim,) z_g = E(o_g)."""
+    """(W,) z_g = E(o_g): the compared entries, W = visual_dim (+ the proprio position with align_proprio)."""
 
 
 def video_target(z_vid: torch.Tensor, alignment: str) -> torch.Tensor:
@@ -63,13 +64,14 @@ def constraint_violations(world_model: LatentWorldModel, sub: Subproblem, Z: tor
 def augmented_lagrangian_terms(world_model: LatentWorldModel, config: GVPWMConfig, sub: Subproblem, Z: torch.Tensor,
                                actions: torch.Tensor, lam: torch.Tensor, rho: float) -> dict[str, torch.Tensor]:
     """Every term of L_rho (Eq. auglag) at (Z, A): Z (n, latent_dim) = z_{t+1..T}, actions (n, action_dim) = a_{t..T-1}
-    (bounded, normalised), lam (n, latent_dim) = lambda_{t..T-1}.
+    (bounded, normalised), lam (n, latent_dim) = lambda_{t..T-1}. The costs compare the first W = len(z_goal)
+    latent entries.
 
     Returns the unweighted L_vid, L_goal, L_act = sum ||a||^2; the weighted cost_video, cost_goal, cost_action and
     their sum cost_total (C~); dyn_multiplier = sum lambda . c, dyn_penalty = rho / 2 sum ||c||^2; lagrangian; and
     the violations c (n, latent_dim).
     """
-    V = world_model.visual_dim
+    V = sub.z_goal.shape[-1]
     c = constraint_violations(world_model, sub, Z, actions)
 
     z_mid = Z[:-1, :V]  # z_{t+1..T-1}, the frames the video guides (the start is real, the end is the goal's)
@@ -97,7 +99,7 @@ def lagrangian_gradient(world_model: LatentWorldModel, config: GVPWMConfig, sub:
     gradients are closed-form, which saves recording and replaying ~30 tiny ops per step (tests check it against
     autograd on the reference function above). Cosine: d||phi(z) - p||^2/dz = 2 (I - u u^T)(u - p) / ||z||, u = phi(z).
     """
-    V = world_model.visual_dim
+    V = sub.z_goal.shape[-1]  # compared entries
     c = constraint_violations(world_model, sub, Z, actions)
     with torch.no_grad():
         g_c = lam + rho * c  # dL/dc
@@ -124,6 +126,18 @@ def dual_update(lam: torch.Tensor, c: torch.Tensor, rho: float, gamma: float,
     """End of an outer iteration: lambda <- lambda + rho * c (with that iteration's rho); then
     rho <- min(gamma rho, rho_max)."""
     return lam + rho * c.detach(), min(gamma * rho, rho_max)
+
+
+def compared_dim(world_model: LatentWorldModel, config: GVPWMConfig) -> int:
+    """W: how many leading latent entries the video and goal costs compare. The visual part; with align_proprio
+    also the proprio position that follows it, read from the images by the world model's proprio readout."""
+    if not config.align_proprio:
+        return world_model.visual_dim
+    dims = getattr(world_model, "readout_dim", 0)
+    if not dims:
+        raise ValueError("align_proprio needs a world model with a proprio readout (WorldModel.proprio_position); "
+                         "this one has none: refit it with scripts/fit_proprio_readout.py")
+    return world_model.visual_dim + dims
 
 
 class GVPWMPlanner(Planner):
@@ -153,15 +167,16 @@ class GVPWMPlanner(Planner):
         cfg = self.config
         check_problem(problem, needs_video=cfg.uses_video)
         wm, T = self.world_model, int(problem.horizon)
-        D, A, V = wm.latent_dim, wm.action_dim, wm.visual_dim
+        D, A = wm.latent_dim, wm.action_dim
+        self.W = compared_dim(wm, cfg)
         self.horizon = T
-        self.z_goal = encode_frames(self.world_model, np.asarray(problem.goal_image)[None], self.device, self.dtype)[0]
+        self.z_goal = self._compared(np.asarray(problem.goal_image)[None])[0]
         self.z_vid = None
         if problem.video_plan is not None and cfg.uses_video:
-            self.z_vid = encode_frames(self.world_model, problem.video_plan, self.device, self.dtype)  # (T+1, V)
+            self.z_vid = self._compared(problem.video_plan)  # (T+1, W)
             self.video_targets = video_target(self.z_vid, cfg.alignment)
         else:  # no video: L_vid is weighted 0 here (uses_video), zero targets keep the loss code uniform
-            self.video_targets = torch.zeros(T + 1, V, device=self.device, dtype=self.dtype)
+            self.video_targets = torch.zeros(T + 1, self.W, device=self.device, dtype=self.dtype)
         self.generator = torch.Generator(device=self.device).manual_seed(cfg.seed)
         # Primal variables per absolute time: Zs[i] = z_{i+1} (i < T), Us[i] = u_i, the unconstrained a_i (tanh)
         # or a_i itself (clip). Initialised at the first plan(), which knows the current latent (static prior).
@@ -173,6 +188,15 @@ class GVPWMPlanner(Planner):
         self.solved_at: int | None = None
         self.executed: torch.Tensor | None = None  # (T, A) actions to execute per absolute step, from the last solve
         self.solution = None
+
+    @torch.no_grad()
+    def _compared(self, frames: np.ndarray) -> torch.Tensor:
+        """(N, W) the compared latent entries of images that come without proprioception (goal, video plan): the
+        visual latent, and with align_proprio the proprio position the world model reads from it."""
+        z = encode_frames(self.world_model, frames, self.device, self.dtype)
+        if self.W > z.shape[-1]:
+            z = torch.cat([z, self.world_model.proprio_position(z).to(self.dtype)], dim=-1)
+        return z
 
     def actions_of(self, U: torch.Tensor) -> torch.Tensor:
         """Bounded normalised actions of the decision variables (tanh map, or the clipped values themselves)."""
@@ -214,7 +238,7 @@ class GVPWMPlanner(Planner):
     def _initialise(self, z_t: torch.Tensor, step: int) -> None:
         """Primal initialisation (Algorithm 1 line 3): Z's visual part from the video plan (or, ablated, the current
         visual latent plus noise), its proprio part a static prior at the current state; A = 0 (u = 0)."""
-        cfg, V = self.config, self.world_model.visual_dim
+        cfg, V = self.config, self.W
         self.Zs[step:] = z_t
         if cfg.video_init or not cfg.collocation:  # fixed waypoints (no collocation) are the video latents too
             self.Zs[step:, :V] = self.z_vid[step + 1 :]
@@ -227,7 +251,7 @@ class GVPWMPlanner(Planner):
     def _solve(self, sub: Subproblem, step: int) -> dict:
         """The ALM loops of Algorithm 1 (lines 6-17) from the warm start, then the sampling refinement (line 18)."""
         cfg, wm = self.config, self.world_model
-        n, D, A, V = self.horizon - step, wm.latent_dim, wm.action_dim, wm.visual_dim
+        n, D, A, V = self.horizon - step, wm.latent_dim, wm.action_dim, self.W
         # One flat leaf x = [Z | U]: one Adam tensor, one gradient call. Frozen entries get a zero gradient, which
         # leaves Adam's moments and thus the entries at exactly their start (no collocation: Z's visual part).
         x = torch.cat([self.Zs[step:].reshape(-1), self.Us[step:].reshape(-1)]).requires_grad_(True)
@@ -283,7 +307,7 @@ class GVPWMPlanner(Planner):
         noise = torch.randn((cfg.C - 1, *actions.shape), generator=self.generator, device=self.device, dtype=self.dtype)
         candidates = torch.cat([actions[None], (actions + math.sqrt(cfg.sigma2) * noise).clamp(self.low, self.high)])
         z_final = rollout(self.world_model, sub.z_hist, sub.a_hist, candidates)[:, -1]  # (C, D)
-        costs = goal_cost(z_final[:, : self.world_model.visual_dim], sub.z_goal)
+        costs = goal_cost(z_final[:, : self.W], sub.z_goal)
         best = int(costs.argmin())
         return candidates[best], {"refine_index": best, "refine_goal_cost": float(costs[best]),
                                   "refine_goal_cost_astar": float(costs[0])}

@@ -28,6 +28,9 @@ class WorldModel(nn.Module):
         self.encoder = KeypointEncoder(cfg)
         self.decoder = KeypointDecoder(cfg)
         self.predictor = Predictor(cfg)
+        self.proprio_readout: nn.Linear | None = None
+        """Optional: the latent's proprio position entries read linearly from the visual latent
+        (fit_proprio_readout), for frames that come without proprioception: goal images and video plans."""
         self.history, self.frameskip = cfg.history, cfg.frameskip
         self.latent_dim, self.visual_dim, self.action_dim = cfg.latent_dim, cfg.visual_dim, cfg.action_dim
         a, p = cfg.action_stats, cfg.proprio_stats
@@ -61,6 +64,18 @@ class WorldModel(nn.Module):
     def encode(self, pixels: torch.Tensor, proprio: torch.Tensor | None = None) -> torch.Tensor:
         z = self.encode_visual(pixels)
         return z if proprio is None else torch.cat([z, self.encode_proprio(proprio)], dim=-1)
+
+    @property
+    def readout_dim(self) -> int:
+        """How many proprio entries (the position, first) proprio_position() gives; 0 without a readout."""
+        return 0 if self.proprio_readout is None else self.proprio_readout.out_features
+
+    def proprio_position(self, z_visual: torch.Tensor) -> torch.Tensor:
+        """(B, visual_dim) -> (B, readout_dim): the latent's normalised proprio position (Push-T agent x, y; Wall dot
+        x, y) as the image shows it. Fitted on observation pairs (image, proprioception) of the training data."""
+        if self.proprio_readout is None:
+            raise ValueError("this world model has no proprio readout (fit one with fit_proprio_readout)")
+        return self.proprio_readout(z_visual)
 
     def decode(self, z: torch.Tensor) -> torch.Tensor:
         """(B, >= 2K) latents -> (B, R, R, 3) uint8 pictures (visualisation only)."""
@@ -102,6 +117,8 @@ def save_checkpoint(model: WorldModel, path: str | Path, meta: dict | None = Non
     payload = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, "config": model.cfg.to_dict(),
                "encoder": model.encoder.state_dict(), "decoder": model.decoder.state_dict(),
                "predictor": model.predictor.state_dict(), "meta": meta or {}}
+    if model.proprio_readout is not None:
+        payload["proprio_readout"] = model.proprio_readout.state_dict()
     tmp = path.with_suffix(".tmp")
     torch.save(payload, tmp)
     tmp.replace(path)
@@ -126,6 +143,30 @@ def load_checkpoint(path: str | Path, map_location: str = "cpu") -> tuple[WorldM
             getattr(model, name).load_state_dict(payload[name])
         except (KeyError, RuntimeError) as exc:
             raise ValueError(f"{path}: {name} weights do not fit the config: {exc}") from exc
+    if "proprio_readout" in payload:  # optional (checkpoints made before it have none)
+        weight = payload["proprio_readout"]["weight"]
+        model.proprio_readout = nn.Linear(weight.shape[1], weight.shape[0])
+        model.proprio_readout.load_state_dict(payload["proprio_readout"])
     model.eval()
     model.requires_grad_(False)
     return model, payload.get("meta", {})
+
+
+@torch.no_grad()
+def fit_proprio_readout(model: WorldModel, visual: torch.Tensor, proprio_latent: torch.Tensor,
+                        dims: int = 2) -> float:
+    """Least-squares linear map from frozen visual latents (N, visual_dim) to the first `dims` entries of the latent's
+    proprio part (N, >= dims), set as model.proprio_readout. Returns the fit's RMS error in normalised units.
+
+    Proprioception is part of each observation in the data (not privileged state), so the readout is learned from
+    observations only. It is linear because the pre-trained keypoints hold the agent's position linearly (the pose
+    head of stage 1 reads it that way)."""
+    x = torch.cat([visual.double(), torch.ones(len(visual), 1, dtype=torch.float64)], dim=1)
+    y = proprio_latent[:, :dims].double()
+    solution = torch.linalg.lstsq(x, y).solution  # (visual_dim + 1, dims)
+    readout = nn.Linear(visual.shape[1], dims)
+    readout.weight.copy_(solution[:-1].T.float())
+    readout.bias.copy_(solution[-1].float())
+    readout.requires_grad_(False)
+    model.proprio_readout = readout
+    return float((x @ solution - y).pow(2).mean().sqrt())

@@ -22,7 +22,7 @@ from tqdm import tqdm
 from gvpwm_ros.data.dataset import Dataset, load_dataset
 from gvpwm_ros.world_model.config import WorldModelConfig
 from gvpwm_ros.world_model.keypoints import reconstruction_loss, to_float_images
-from gvpwm_ros.world_model.model import WorldModel, load_checkpoint, save_checkpoint
+from gvpwm_ros.world_model.model import WorldModel, fit_proprio_readout, load_checkpoint, save_checkpoint
 from gvpwm_ros.world_model.pose_head import PoseHead, frame_pose_targets
 
 
@@ -85,10 +85,14 @@ class Logger:
             f.write(json.dumps(record) + "\n")
 
 
-def _cosine(step: int, total: int, lr: float, warmup: int = 100) -> float:
+def _cosine(step: int, progress: float, lr: float, warmup: int = 100) -> float:
+    """Linear warm-up over `warmup` steps, then cosine decay over the wall-clock budget (progress = spent / budget).
+
+    Time, not a step count estimated from the first steps: when the cores are shared for part of a run, the steps'
+    speed changes, and a step-count schedule ended at lr 0 with a third of the budget left (v3 predictor, first try)."""
     if step < warmup:
         return lr * (step + 1) / warmup
-    return lr * 0.5 * (1 + math.cos(math.pi * min(1.0, (step - warmup) / max(1, total - warmup))))
+    return lr * 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))
 
 
 def train_autoencoder(model: WorldModel, data: Dataset, cfg: TrainConfig, log: Logger, ckpt: Path,
@@ -105,7 +109,6 @@ def train_autoencoder(model: WorldModel, data: Dataset, cfg: TrainConfig, log: L
     budget = cfg.ae_minutes * 60
     spent = state.get("ae_seconds", 0.0)
     step = state.get("ae_step", 0)
-    est_total = state.get("ae_total_estimate", 20_000)
     bar = tqdm(total=int(budget), initial=int(spent), desc="stage 1 autoencoder", unit="s")
     last_ckpt = time.time()
     while spent < budget:
@@ -113,7 +116,7 @@ def train_autoencoder(model: WorldModel, data: Dataset, cfg: TrainConfig, log: L
         idx = np.sort(rng.integers(0, len(data.obs), cfg.ae_batch))
         images = to_float_images(torch.from_numpy(data.obs[idx]))
         for g in opt.param_groups:
-            g["lr"] = _cosine(step, est_total, cfg.ae_lr)
+            g["lr"] = _cosine(step, spent / budget, cfg.ae_lr)
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
             keypoints = model.encoder(images)
             decoded = model.decoder(keypoints)
@@ -128,20 +131,18 @@ def train_autoencoder(model: WorldModel, data: Dataset, cfg: TrainConfig, log: L
         dt = time.time() - t0
         spent += dt
         bar.update(int(spent) - bar.n)
-        if step == 50:  # from the measured speed, how many steps the budget allows (sets the cosine schedule)
-            est_total = int(budget / (spent / 50))
         if step % 50 == 0 or spent >= budget:
             log(stage="ae", step=step, seconds=round(spent, 1), loss=float(loss.detach()), recon=float(recon.detach()),
                 pose=float(pose.detach()), lr=opt.param_groups[0]["lr"])
             bar.set_postfix(recon=f"{float(recon.detach()):.5f}", pose=f"{float(pose.detach()):.5f}")
         if time.time() - last_ckpt > cfg.checkpoint_every_s:
-            state.update(ae_step=step, ae_seconds=spent, ae_total_estimate=est_total, ae_opt=opt.state_dict(),
+            state.update(ae_step=step, ae_seconds=spent, ae_opt=opt.state_dict(),
                          pose_head=head.state_dict())
             save_checkpoint(model, ckpt, {"train": state_for_meta(state, cfg)})
             torch.save({k: v for k, v in state.items()}, ckpt.with_suffix(".state"))
             last_ckpt = time.time()
     bar.close()
-    state.update(ae_step=step, ae_seconds=spent, ae_total_estimate=est_total, ae_done=True)
+    state.update(ae_step=step, ae_seconds=spent, ae_done=True)
     state.pop("ae_opt", None)
     state.pop("pose_head", None)  # its job ends with stage 1
 
@@ -216,14 +217,14 @@ def train_predictor(model: WorldModel, train: Dataset, val: Dataset, cfg: TrainC
     model.predictor.requires_grad_(True)
     opt = torch.optim.AdamW(model.predictor.parameters(), lr=cfg.predictor_lr, weight_decay=cfg.weight_decay)
     budget = cfg.predictor_minutes * 60
-    spent, step, est_total = 0.0, 0, 50_000
+    spent, step = 0.0, 0
     best = float("inf")
     bar = tqdm(total=int(budget), desc="stage 2 predictor", unit="s")
     while spent < budget:
         t0 = time.time()
         z, a = batch(train, z_train, starts[rng.integers(0, len(starts), cfg.predictor_batch)])
         for g in opt.param_groups:
-            g["lr"] = _cosine(step, est_total, cfg.predictor_lr)
+            g["lr"] = _cosine(step, spent / budget, cfg.predictor_lr)
         loss, _ = rollout_loss(model, z, a, cfg)
         opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -232,14 +233,13 @@ def train_predictor(model: WorldModel, train: Dataset, val: Dataset, cfg: TrainC
         step += 1
         spent += time.time() - t0
         bar.update(int(spent) - bar.n)
-        if step == 100:
-            est_total = int(budget / (spent / 100))
         if step % 500 == 0 or spent >= budget:
             model.predictor.eval()
             with torch.no_grad():
                 vloss, vm = rollout_loss(model, zv, av, cfg)
             model.predictor.train()
-            log(stage="predictor", step=step, seconds=round(spent, 1), loss=float(loss.detach()), val_loss=float(vloss), **vm)
+            log(stage="predictor", step=step, seconds=round(spent, 1), loss=float(loss.detach()), val_loss=float(vloss),
+                lr=opt.param_groups[0]["lr"], **vm)
             bar.set_postfix(loss=f"{float(loss.detach()):.5f}", val=f"{float(vloss):.5f}")
             if float(vloss) < best:
                 best = float(vloss)
@@ -247,6 +247,18 @@ def train_predictor(model: WorldModel, train: Dataset, val: Dataset, cfg: TrainC
                 save_checkpoint(model, ckpt, {"train": state_for_meta(state, cfg)})
     bar.close()
     model.predictor.eval()
+    add_proprio_readout(ckpt, z_train, log)
+
+
+def add_proprio_readout(ckpt: Path, z_table: torch.Tensor, log: Logger, max_rows: int = 200_000) -> None:
+    """Fit the proprio readout (model.fit_proprio_readout) on encoded training frames into the best checkpoint."""
+    model, meta = load_checkpoint(ckpt)
+    rows = torch.isfinite(z_table[:, 0]).nonzero()[:, 0]
+    rows = rows[:: max(1, len(rows) // max_rows)]
+    V = model.visual_dim
+    rms = fit_proprio_readout(model, z_table[rows, :V], z_table[rows, V:])
+    save_checkpoint(model, ckpt, meta)
+    log(stage="proprio_readout", frames=int(len(rows)), rms=rms)
 
 
 def state_for_meta(state: dict, cfg: TrainConfig) -> dict:
