@@ -82,6 +82,19 @@ def test_actions_stay_inside_asymmetric_bounds(make):
     assert bool(((chunks >= model.action_low - 1e-6) & (chunks <= model.action_high + 1e-6)).all())
 
 
+@pytest.mark.parametrize("make", [lambda m: CEMPlanner(m, CEMConfig(samples=64, topk=8, iterations=5, action_limit=0.8)),
+                                  lambda m: GDPlanner(m, GDConfig(steps=20, action_limit=0.8))])
+def test_action_limit_narrows_the_bounds_in_raw_units(make):
+    B = torch.tensor([[0.5, 0.0], [0.0, 0.5], [0.0, 0.0]])
+    model = ToyWorldModel(B, visual_dim=3, action_low=(-0.2, -1.0), action_high=(1.0, 0.3))
+    sim, _ = run_episode(make(model), model, [0, 0, 3], [3.5, -3.5], T=3)
+    raw = np.stack(sim.actions).reshape(-1, 2)
+    # Raw bounds: the model's (-0.4, -2.0)..(2.0, 0.6) (action_scale 2) narrowed to +-0.8.
+    assert raw[:, 0].min() >= -0.4 - 1e-5 and raw[:, 0].max() <= 0.8 + 1e-5
+    assert raw[:, 1].min() >= -0.8 - 1e-5 and raw[:, 1].max() <= 0.6 + 1e-5
+    assert raw[:, 0].max() > 0.7  # the far goal drives the action to the new bound
+
+
 def test_gd_reaches_a_reachable_goal_without_touching_the_model_weights():
     model = pointmass(proprio=True)
     planner = GDPlanner(model, GDConfig(steps=100, horizon=None))
@@ -110,7 +123,8 @@ def test_execute_k_steps_per_solve(planner_cls, cfg):
                                                (CEMConfig, "topk", 400), (CEMConfig, "iterations", 0),
                                                (CEMConfig, "init_std", 0.0), (CEMConfig, "horizon", 0),
                                                (GDConfig, "steps", 0), (GDConfig, "lr", -1.0),
-                                               (GDConfig, "optimizer", "lbfgs"), (GDConfig, "K", 0)])
+                                               (GDConfig, "optimizer", "lbfgs"), (GDConfig, "K", 0),
+                                               (CEMConfig, "action_limit", 0.0), (GDConfig, "action_limit", -1.0)])
 def test_bad_config_values_raise_naming_the_field(cls, field, value):
     with pytest.raises(ValueError, match=field):
         cls(**{field: value})

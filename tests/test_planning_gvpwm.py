@@ -212,6 +212,19 @@ def test_executed_actions_stay_inside_asymmetric_bounds(action_param):
     assert bool((planner.solution["actions"] >= model.action_low - 1e-6).all())
 
 
+@pytest.mark.parametrize("action_param", ["tanh", "clip"])
+def test_action_limit_narrows_the_bounds_in_raw_units(action_param):
+    B = torch.tensor([[0.5, 0.0], [0.0, 0.5], [0.0, 0.0]])
+    model = ToyWorldModel(B, visual_dim=3, action_low=(-0.2, -1.0), action_high=(1.0, 0.3))
+    planner = GVPWMPlanner(model, dataclasses.replace(FAST, action_param=action_param, action_limit=0.8))
+    sim, _ = run_episode(planner, model, [0, 0, 3], [3.5, -3.5], T=3, video=straight_video([0, 0], [3.5, -3.5], 3))
+    raw = np.stack(sim.actions).reshape(-1, 2)
+    # Raw bounds: the model's (-0.4, -2.0)..(2.0, 0.6) (action_scale 2) narrowed to +-0.8.
+    assert raw[:, 0].min() >= -0.4 - 1e-5 and raw[:, 0].max() <= 0.8 + 1e-5
+    assert raw[:, 1].min() >= -0.8 - 1e-5 and raw[:, 1].max() <= 0.6 + 1e-5
+    assert raw[:, 0].max() > 0.7  # the far goal drives the action to the new bound
+
+
 def test_first_step_history_repeats_the_frame_with_zero_actions():
     model = pointmass(proprio=True)
     one = History(pixels=frame(visual([1, 2]))[None], proprio=np.array([[1.0, 2.0]]), actions=np.zeros((0, 1, 2)))
@@ -262,7 +275,7 @@ def test_gvpwm_reaches_an_exactly_reachable_goal_with_small_violation():
     sim, infos = run_episode(planner, model, [0, 0, 3, 0, 0], goal, T, video=straight_video([0, 0], goal, T))
     np.testing.assert_allclose(sim.z[:2].numpy(), goal, atol=2e-2)
     assert infos[0]["dynamics_violation"] < 2e-2  # mean ||c||, against steps of ~0.4 per model step
-    assert all(i["refine_goal_cost"] <= i["refine_goal_cost_astar"] for i in infos)
+    assert all(i["refine_cost"] <= i["refine_cost_astar"] for i in infos)
     assert model.B.grad is None  # the planner differentiates w.r.t. (Z, A) only
     for key in ("cost_total", "cost_video", "cost_goal", "cost_action", "dynamics_violation", "solve_time_s",
                 "iterations"):
@@ -308,7 +321,34 @@ def test_refinement_keeps_a_star_as_candidate_zero():
     model = pointmass()
     planner = GVPWMPlanner(model, dataclasses.replace(FAST, C=1))
     _, infos = run_episode(planner, model, [0, 0, 3], [1, 1], T=2, video=straight_video([0, 0], [1, 1], 2))
-    assert all(i["refine_index"] == 0 and i["refine_goal_cost"] == i["refine_goal_cost_astar"] for i in infos)
+    assert all(i["refine_index"] == 0 and i["refine_cost"] == i["refine_cost_astar"] for i in infos)
+
+
+@pytest.mark.parametrize("alignment", ["cosine", "mse"])
+def test_total_cost_refinement_ranks_rollouts_by_the_whole_cost(alignment):
+    model, sub, _, actions, _ = tiny_problem()
+    cfg = GVPWMConfig(alignment=alignment, refine_cost="total", C=32, lambda_v=30.0, lambda_g=1.0)
+    planner = GVPWMPlanner(model, cfg)
+    planner.W, planner.generator = 2, torch.Generator().manual_seed(0)
+    planner.low, planner.high = model.action_low, model.action_high
+    chosen, info = planner._refine(sub, actions)
+    # The same candidates again (same seed), each scored by C~ of its own rollout (dynamics exact: c = 0).
+    planner.generator = torch.Generator().manual_seed(0)
+    noise = torch.randn((cfg.C - 1, *actions.shape), generator=planner.generator)
+    candidates = torch.cat([actions[None], (actions + cfg.sigma2 ** 0.5 * noise).clamp(model.action_low, model.action_high)])
+    totals = []
+    for a in candidates:
+        Z = rollout(model, sub.z_hist, sub.a_hist, a[None])[0]
+        terms = augmented_lagrangian_terms(model, cfg, sub, Z, a, torch.zeros_like(Z), 1.0)
+        totals.append(float(terms["cost_total"].detach()))
+    best = int(np.argmin(totals))
+    assert info["refine_index"] == best and info["refine_cost"] == pytest.approx(totals[best], rel=1e-5)
+    assert info["refine_cost_astar"] == pytest.approx(totals[0], rel=1e-5)
+    torch.testing.assert_close(chosen, candidates[best])
+    # Ranked by the terminal goal cost alone (the paper), the pick differs on this problem.
+    planner.config = dataclasses.replace(cfg, refine_cost="goal")
+    planner.generator = torch.Generator().manual_seed(0)
+    assert planner._refine(sub, actions)[1]["refine_index"] != best
 
 
 def test_runs_are_deterministic():
@@ -350,7 +390,8 @@ def test_execute_k_steps_per_solve():
 @pytest.mark.parametrize("field, value", [("lambda_v", -1.0), ("lambda_g", -0.1), ("I_alm", 0), ("O_alm", 2.5),
                                           ("rho_0", 0.0), ("gamma", 0.5), ("rho_max", 0.5), ("lr", 0.0), ("K", 0),
                                           ("C", 0), ("sigma2", -0.3), ("action_param", "sigmoid"),
-                                          ("alignment", "l1"), ("adam_betas", (0.9, 1.5))])
+                                          ("alignment", "l1"), ("adam_betas", (0.9, 1.5)),
+                                          ("action_limit", 0.0), ("refine_cost", "video")])
 def test_bad_config_values_raise_naming_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         GVPWMConfig(**{field: value})

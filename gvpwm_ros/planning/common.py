@@ -23,10 +23,24 @@ def device_and_dtype(world_model: LatentWorldModel) -> tuple[torch.device, torch
     return torch.device("cpu"), torch.float32
 
 
-def action_bounds(world_model: LatentWorldModel, device, dtype) -> tuple[torch.Tensor, torch.Tensor]:
-    """(action_dim,) lower and upper bounds of the normalised actions, checked to be a non-empty box."""
+def action_bounds(world_model: LatentWorldModel, device, dtype,
+                  limit: float | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """(action_dim,) lower and upper bounds of the normalised actions, checked to be a non-empty box.
+
+    The world model's bounds come from its training data (1st-99th percentiles). `limit` narrows them to raw env
+    actions within [-limit, limit] per dimension: a planner free to use the data's extremes drives the model
+    where its training data is thin (on Push-T the planner's largest actions were twice the expert's largest)."""
     low = torch.as_tensor(world_model.action_low, device=device, dtype=dtype).reshape(-1)
     high = torch.as_tensor(world_model.action_high, device=device, dtype=dtype).reshape(-1)
+    if limit is not None:
+        if not limit > 0:
+            raise ValueError(f"action_limit must be > 0 (raw env action units) or None, got {limit!r}")
+        k = world_model.frameskip
+        env_dim = low.numel() // k
+        raw = torch.full((k, env_dim), float(limit))
+        lim_hi = world_model.normalize_actions(raw).to(device=device, dtype=dtype).reshape(-1)
+        lim_lo = world_model.normalize_actions(-raw).to(device=device, dtype=dtype).reshape(-1)
+        low, high = torch.maximum(low, lim_lo), torch.minimum(high, lim_hi)
     if low.shape != (world_model.action_dim,) or high.shape != low.shape or not bool((low < high).all()):
         raise ValueError(f"world model action bounds must be (action_dim,) with low < high, got {low} and {high}")
     return low, high

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 ACTION_PARAMS = ("tanh", "clip")
 ALIGNMENTS = ("cosine", "mse")
+REFINE_COSTS = ("goal", "total")
 GD_OPTIMIZERS = ("adam", "sgd")
 
 
@@ -25,6 +26,12 @@ def _check_non_negative(cfg: object, *names: str) -> None:
     for name in names:
         if not getattr(cfg, name) >= 0:
             raise ValueError(f"{type(cfg).__name__}.{name} must be >= 0, got {getattr(cfg, name)!r}")
+
+
+def _check_action_limit(cfg: object) -> None:
+    limit = getattr(cfg, "action_limit")
+    if limit is not None and not (isinstance(limit, (int, float)) and limit > 0):
+        raise ValueError(f"{type(cfg).__name__}.action_limit must be > 0 (raw env action units) or None, got {limit!r}")
 
 
 def _check_choice(cfg: object, name: str, choices: tuple[str, ...]) -> None:
@@ -76,6 +83,11 @@ class GVPWMConfig:
     """C: refinement candidates (A* itself is candidate 0, so C - 1 are sampled)."""
     sigma2: float = 0.3
     """sigma^2: variance of the refinement noise N(A*, sigma^2 I), in normalised action units."""
+    refine_cost: str = "goal"
+    """What the refinement ranks the candidates' open-loop rollouts by: "goal", the terminal goal cost (the paper),
+    or "total", the whole cost C~ (lambda_v L_vid along the rollout + lambda_g L_goal + lambda_r L_act). With a
+    world model that is wrong off the data, the lowest terminal cost of 500 noisy candidates is often the one
+    that exploits the model's errors most; "total" also asks the rollout to stay with the video."""
 
     # Ablation switches (Appendix B).
     video_init: bool = True
@@ -91,6 +103,10 @@ class GVPWMConfig:
     action_param: str = "tanh"
     """Bounded actions: "tanh" (a = mid + half * tanh(u), smooth) or "clip" (projected gradient: clip after each
     step, "Projected SGD")."""
+    action_limit: float | None = None
+    """Narrower action bounds: raw env actions within [-action_limit, action_limit] per dimension (Push-T: the PD
+    target moves at most 100 * action_limit units per env step); None: the world model's data bounds. The expert
+    pushes of the Push-T task sets stay within 0.45."""
     mpc: bool = True
     """Receding-horizon re-planning at every step; off: solve once at step 0, then execute the stored actions."""
     alignment: str = "cosine"
@@ -108,6 +124,7 @@ class GVPWMConfig:
     def __post_init__(self) -> None:
         _check_non_negative(self, "lambda_v", "lambda_g", "lambda_r", "random_init_std")
         _check_positive(self, "I_alm", "O_alm", "rho_0", "lr", "K", "C", "sigma2")
+        _check_action_limit(self)
         for name in ("I_alm", "O_alm", "K", "C"):
             if not isinstance(getattr(self, name), int):
                 raise ValueError(f"GVPWMConfig.{name} must be an int, got {getattr(self, name)!r}")
@@ -118,6 +135,7 @@ class GVPWMConfig:
         if len(self.adam_betas) != 2 or not all(0.0 <= b < 1.0 for b in self.adam_betas):
             raise ValueError(f"GVPWMConfig.adam_betas must be two numbers in [0, 1), got {self.adam_betas!r}")
         _check_choice(self, "action_param", ACTION_PARAMS)
+        _check_choice(self, "refine_cost", REFINE_COSTS)
         _check_choice(self, "alignment", ALIGNMENTS)
 
     @property
@@ -174,11 +192,16 @@ class CEMConfig:
     """Initial std of the sampling Gaussian in normalised action units, reset at every MPC step (DINO-WM: 1)."""
     K: int = 1
     """Model steps executed per MPC step."""
+    action_limit: float | None = None
+    """Narrower action bounds: raw env actions within [-action_limit, action_limit] per dimension (Push-T: the PD
+    target moves at most 100 * action_limit units per env step); None: the world model's data bounds. The expert
+    pushes of the Push-T task sets stay within 0.45."""
     seed: int = 0
     """Seeds the sampling; re-applied at every reset."""
 
     def __post_init__(self) -> None:
         _check_positive(self, "samples", "topk", "iterations", "init_std", "K")
+        _check_action_limit(self)
         if not 2 <= self.topk <= self.samples:
             raise ValueError(f"CEMConfig.topk must be in [2, samples = {self.samples}] (the std of one elite is "
                              f"undefined), got {self.topk}")
@@ -204,9 +227,14 @@ class GDConfig:
     """Planning horizon in model steps, capped at the remaining T - t (DINO-WM: 5); None: always the remaining T - t."""
     K: int = 1
     """Model steps executed per MPC step."""
+    action_limit: float | None = None
+    """Narrower action bounds: raw env actions within [-action_limit, action_limit] per dimension (Push-T: the PD
+    target moves at most 100 * action_limit units per env step); None: the world model's data bounds. The expert
+    pushes of the Push-T task sets stay within 0.45."""
 
     def __post_init__(self) -> None:
         _check_positive(self, "steps", "lr", "K")
+        _check_action_limit(self)
         _check_choice(self, "optimizer", GD_OPTIMIZERS)
         if self.horizon is not None and not self.horizon >= 1:
             raise ValueError(f"GDConfig.horizon must be >= 1 or None, got {self.horizon!r}")

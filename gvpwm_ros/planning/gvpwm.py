@@ -49,6 +49,14 @@ def video_target(z_vid: torch.Tensor, alignment: str) -> torch.Tensor:
     return F.normalize(z_vid, dim=-1) if alignment == "cosine" else z_vid
 
 
+def video_cost(z_mid: torch.Tensor, target: torch.Tensor, alignment: str) -> torch.Tensor:
+    """L_vid of (..., m, W) latents z_{t+1..T-1} against the (m, W) video targets -> (...): the cosine loss
+    sum ||phi(z) - phi(z_vid)||^2, or the per-frame MSE summed over frames."""
+    if alignment == "cosine":
+        return (F.normalize(z_mid, dim=-1) - target).pow(2).sum((-2, -1))
+    return (z_mid - target).pow(2).mean(-1).sum(-1)
+
+
 def constraint_violations(world_model: LatentWorldModel, sub: Subproblem, Z: torch.Tensor,
                           actions: torch.Tensor) -> torch.Tensor:
     """c_tau = z_{tau+1} - f(z_{tau-H+1..tau}, a_{tau-H+1..tau}) for tau = t..T-1, (n, latent_dim), in one predict call
@@ -74,11 +82,8 @@ def augmented_lagrangian_terms(world_model: LatentWorldModel, config: GVPWMConfi
     V = sub.z_goal.shape[-1]
     c = constraint_violations(world_model, sub, Z, actions)
 
-    z_mid = Z[:-1, :V]  # z_{t+1..T-1}, the frames the video guides (the start is real, the end is the goal's)
-    if config.alignment == "cosine":
-        L_vid = (F.normalize(z_mid, dim=-1) - sub.video_target).pow(2).sum()
-    else:
-        L_vid = (z_mid - sub.video_target).pow(2).mean(-1).sum()
+    # z_{t+1..T-1}, the frames the video guides (the start is real, the end is the goal's)
+    L_vid = video_cost(Z[:-1, :V], sub.video_target, config.alignment)
     L_goal = goal_cost(Z[-1, :V], sub.z_goal)
     L_act = actions.pow(2).sum()
 
@@ -157,7 +162,7 @@ class GVPWMPlanner(Planner):
         self.world_model = world_model
         self.config = config or GVPWMConfig()
         self.device, self.dtype = device_and_dtype(world_model)
-        self.low, self.high = action_bounds(world_model, self.device, self.dtype)
+        self.low, self.high = action_bounds(world_model, self.device, self.dtype, self.config.action_limit)
         self.horizon: int | None = None
         self.solution: dict | None = None
         """The last solve: step, Z (n, D), actions (n, A) = A* (bounded), executed (n, A) = the refined sequence."""
@@ -302,12 +307,17 @@ class GVPWMPlanner(Planner):
     @torch.no_grad()
     def _refine(self, sub: Subproblem, actions: torch.Tensor) -> tuple[torch.Tensor, dict]:
         """Sampling refinement: C candidates, A* and C - 1 draws of N(A*, sigma^2 I) clipped to the bounds, rolled out
-        open loop from the real history; the lowest terminal goal cost wins (never worse than A* in the model)."""
+        open loop from the real history; the lowest cost wins (never worse than A* in the model): the terminal goal
+        cost, or with refine_cost="total" the whole cost C~ of the rollout."""
         cfg = self.config
         noise = torch.randn((cfg.C - 1, *actions.shape), generator=self.generator, device=self.device, dtype=self.dtype)
         candidates = torch.cat([actions[None], (actions + math.sqrt(cfg.sigma2) * noise).clamp(self.low, self.high)])
-        z_final = rollout(self.world_model, sub.z_hist, sub.a_hist, candidates)[:, -1]  # (C, D)
-        costs = goal_cost(z_final[:, : self.W], sub.z_goal)
+        z = rollout(self.world_model, sub.z_hist, sub.a_hist, candidates)[..., : self.W]  # (C, n, W)
+        costs = goal_cost(z[:, -1], sub.z_goal)
+        if cfg.refine_cost == "total":
+            costs = cfg.lambda_g * costs + cfg.lambda_r * candidates.pow(2).sum((1, 2))
+            if cfg.video_loss and cfg.lambda_v > 0 and z.shape[1] > 1:
+                costs += cfg.lambda_v * video_cost(z[:, :-1], sub.video_target, cfg.alignment)
         best = int(costs.argmin())
-        return candidates[best], {"refine_index": best, "refine_goal_cost": float(costs[best]),
-                                  "refine_goal_cost_astar": float(costs[0])}
+        return candidates[best], {"refine_index": best, "refine_cost": float(costs[best]),
+                                  "refine_cost_astar": float(costs[0])}

@@ -37,7 +37,8 @@ class ShootingPlanner(Planner):
         self.world_model = world_model
         self.config = config
         self.device, self.dtype = device_and_dtype(world_model)
-        self.low, self.high = action_bounds(world_model, self.device, self.dtype)
+        self.low, self.high = action_bounds(world_model, self.device, self.dtype,
+                                             getattr(config, "action_limit", None))
         self.horizon: int | None = None
 
     def reset(self, problem: PlanningProblem) -> None:
