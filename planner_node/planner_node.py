@@ -33,7 +33,7 @@ class PlannerNode(Node):
         super().__init__("planner_node")
         self.p = declare(self, PLANNER_NODE)
         self.overrides = parse_overrides(self.p.planner_overrides)
-        self.needs_video = method_uses_video(self.p.method, self.p.ablation, self.overrides)
+        self.needs_video = method_uses_video(self.p.method, self.p.ablation, self.overrides, self.p.preset)
         if self.p.torch_threads > 0:
             import torch
 
@@ -56,7 +56,8 @@ class PlannerNode(Node):
         from gvpwm_ros.planning.factory import make_planner
 
         return make_planner(self.p.method, env, horizon, world_model=self.p.world_model or None,
-                            idm=self.p.idm or None, ablation=self.p.ablation or None, overrides=self.overrides)
+                            idm=self.p.idm or None, ablation=self.p.ablation or None, overrides=self.overrides,
+                            preset=self.p.preset)
 
     # --- inputs ------------------------------------------------------------------------------------------
     def reject(self, what: str, reason: str) -> None:

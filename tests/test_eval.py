@@ -40,12 +40,19 @@ def test_two_task_end_to_end_eval_and_report(tmp_path, wm_path):
     assert len(load_records(path)) == 2
     run_eval(EvalSpec(env="pusht", horizon=25, method="mpc_cem", source="none", n=1, world_model=wm_path,
                       overrides={"samples": 16, "topk": 4, "iterations": 2}), tmp_path, workers=1, progress=False)
+    tuned = EvalSpec(env="pusht", horizon=25, method="gvpwm", source="oracle", n=1, world_model=wm_path,
+                     overrides=CHEAP, preset="tuned")
+    assert tuned.name == "pusht_T25_gvpwm_oracle_tuned"
+    assert load_records(run_eval(tuned, tmp_path, workers=1, progress=False))[0]["preset"] == "tuned"
     summary, report = write_report(tmp_path)
     rows = json.loads(summary.read_text())
     keys = {"env", "horizon", "method", "source", "episodes", "success", "plan_s_mean"}
     assert all(keys <= set(r) for r in rows) and {r["method"] for r in rows} == {"gvpwm", "mpc_cem"}
     text = report.read_text()
     assert "Table 1" in text and "GVP-WM (oracle)" in text and "(n=2)" in text
+    # The tuned preset is a row of its own, never pooled with the paper's configuration.
+    gvpwm = sorted((r.get("preset", "paper"), r["episodes"]) for r in rows if r["method"] == "gvpwm")
+    assert gvpwm == [("paper", 2), ("tuned", 1)] and "GVP-WM tuned (oracle)" in text
     assert (tmp_path / "success_vs_horizon.png").exists()
 
 
@@ -70,6 +77,12 @@ def test_bad_settings_are_rejected(wm_path):
         EvalSpec(method="ppo")
     with pytest.raises(ValueError, match="source none"):
         EvalSpec(method="mpc_cem", source="oracle")
+    with pytest.raises(ValueError, match="unknown preset 'best'"):
+        EvalSpec(preset="best")
+    with pytest.raises(ValueError, match="presets apply to gvpwm only"):
+        EvalSpec(method="mpc_cem", source="none", preset="tuned")
+    with pytest.raises(ValueError, match="presets apply to gvpwm only"):
+        make_planner("mpc_cem", "pusht", 25, world_model=wm_path, preset="tuned")
     with pytest.raises(ValueError, match="unknown GVPWMConfig parameter"):
         make_planner("gvpwm", "pusht", 25, world_model=wm_path, overrides={"lambda_x": 1})
     with pytest.raises(FileNotFoundError, match="nope.pt"):

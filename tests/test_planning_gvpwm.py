@@ -410,6 +410,22 @@ def test_paper_config_per_setting():
         with_ablation(cfg, "no_such")
 
 
+def test_tuned_preset_departs_from_the_paper_only_where_documented():
+    from gvpwm_ros.planning.config import PRESETS, preset_config, tuned_config
+
+    assert set(PRESETS) == {"paper", "tuned"} and preset_config("paper", "pusht", 50) == paper_config("pusht", 50)
+    for T in (25, 50, 80):
+        tuned, paper = tuned_config("pusht", T), paper_config("pusht", T)
+        changed = {f.name for f in dataclasses.fields(tuned) if getattr(tuned, f.name) != getattr(paper, f.name)}
+        assert changed == {"alignment", "lambda_v", "I_alm", "O_alm", "gamma"}, changed
+        assert tuned.alignment == "mse" and tuned.lambda_v > paper.lambda_v and tuned.I_alm * tuned.O_alm == 100
+        # The penalty still reaches rho_max within the solve, as the paper's schedule does.
+        assert tuned.rho_0 * tuned.gamma ** (tuned.O_alm - 1) >= tuned.rho_max
+    assert tuned_config("wall", 25) == paper_config("wall", 25)
+    with pytest.raises(ValueError, match="unknown GVP-WM preset 'best'"):
+        preset_config("best", "pusht", 25)
+
+
 # ------------------------------------------------------------------------------------------- problem validation
 @pytest.mark.parametrize("video, message", [
     (np.zeros((3, 8, 8, 3), np.uint8), "T \\+ 1 = 4"),  # T frames instead of T + 1

@@ -134,6 +134,9 @@ def test_which_configurations_need_the_video_plan():
     assert method_uses_video("gvpwm")
     assert not method_uses_video("gvpwm", "no_video_guidance")
     assert method_uses_video("unipi") and not method_uses_video("mpc_cem")
+    assert method_uses_video("gvpwm", preset="tuned")
+    with pytest.raises(ValueError, match="unknown GVP-WM preset"):
+        method_uses_video("gvpwm", preset="best")
 
 
 # --- sim_node's stepping ---------------------------------------------------------------------------------------

@@ -1,6 +1,7 @@
-# make demo: one Push-T task (the first of the shipped T=25 set) with the oracle video plan, GVP-WM with the
-# paper's settings on the shipped checkpoint (gvpwm_ros/checkpoints/pusht_wm.pt) except the video alignment: MSE
-# instead of cosine, which is what works on our keypoint latent (first 20 T=25 tasks, results/eval/REPORT.md).
+# make demo: one Push-T task (the first of the shipped T=25 set) with the oracle video plan, GVP-WM on the shipped
+# checkpoint (gvpwm_ros/checkpoints/pusht_wm.pt) with the preset tuned for it (gvpwm_ros.planning.config.tuned_config:
+# MSE video alignment, lambda_v = 1000, 100 Adam steps per MPC step; 16/20 on the first 20 T=25 tasks against 0/20
+# at the paper's settings, results/eval/REPORT.md). preset: paper runs the paper's Appendix C configuration.
 # Lockstep; the graph stops when the episode ends.   gvpwm launch pusht_demo --record bags/demo && gvpwm analyze bags/demo
 nodes:
   sim_node:
@@ -14,4 +15,4 @@ nodes:
     source: oracle
   planner_node:
     method: gvpwm
-    planner_overrides: '{"alignment": "mse"}'
+    preset: tuned

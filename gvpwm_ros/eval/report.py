@@ -25,9 +25,11 @@ def summarise(out_dir: Path = RESULTS_DIR) -> list[dict]:
     groups: dict[tuple, list[dict]] = defaultdict(list)
     for path in sorted((Path(out_dir) / "runs").glob("*.jsonl")):
         for r in load_records(path):
-            groups[(r["env"], r["horizon"], r["method"], r["source"], r.get("severity"), r.get("tag", ""))].append(r)
+            key = (r["env"], r["horizon"], r["method"], r["source"], r.get("severity"), r.get("tag", ""),
+                   r.get("preset", "paper"))
+            groups[key].append(r)
     rows = []
-    for (env, horizon, method, source, severity, tag), rs in sorted(groups.items(), key=lambda kv: str(kv[0])):
+    for (env, horizon, method, source, severity, tag, preset), rs in sorted(groups.items(), key=lambda kv: str(kv[0])):
         row = {"env": env, "horizon": horizon, "method": method, "source": source, "episodes": len(rs),
                "success": round(float(np.mean([r["success"] for r in rs])), 4),
                "plan_s_mean": round(float(np.mean([r["plan_s"] for r in rs])), 2),
@@ -36,6 +38,8 @@ def summarise(out_dir: Path = RESULTS_DIR) -> list[dict]:
             row["severity"] = severity
         if tag:
             row["tag"] = tag
+        if preset != "paper":
+            row["preset"] = preset
         if env == "pusht":
             row["angle_error_deg_median"] = round(float(np.median([r["angle_error_deg"] for r in rs])), 2)
             row["coverage_mean"] = round(float(np.mean([r["coverage"] for r in rs])), 3)
@@ -43,14 +47,20 @@ def summarise(out_dir: Path = RESULTS_DIR) -> list[dict]:
     return rows
 
 
-def _cell(rows: list[dict], key: str = "success", **match) -> str:
+def _cell(rows: list[dict], key: str = "success", preset: str = "paper", **match) -> str:
     hits = [r for r in rows if all(r.get(k) == v for k, v in match.items()) and not r.get("tag")
-            and "severity" not in r]
+            and "severity" not in r and r.get("preset", "paper") == preset]
     if not hits:
         return ""
     r = hits[0]
     value = f"{r[key]:.2f}" if key == "success" else f"{r[key]:.1f}"
     return value if r["episodes"] == 50 else f"{value} (n={r['episodes']})"
+
+
+def _display(method: str, preset: str = "paper") -> str:
+    """A method's name in the tables; GVP-WM's tuned preset (planning.config.tuned_config) is its own row."""
+    name = METHOD_NAMES.get(method, method)
+    return name if preset == "paper" else f"{name} {preset}"
 
 
 def _table(header: list[str], body: list[list[str]]) -> str:
@@ -69,20 +79,22 @@ def render_report(rows: list[dict]) -> str:
     for method in ("mpc_cem", "mpc_gd"):
         body.append([METHOD_NAMES[method]] + [_cell(rows, env=e, horizon=t, method=method, source="none")
                                               for e, t in SETTINGS])
-    for method in ("unipi", "gvpwm"):
+    for method, preset in (("unipi", "paper"), ("gvpwm", "paper"), ("gvpwm", "tuned")):
         for source in ("oracle", "mb10", "teleport", "bilocation", "morph", "rigid_violation"):
-            cells = [_cell(rows, env=e, horizon=t, method=method, source=source) for e, t in SETTINGS]
+            cells = [_cell(rows, env=e, horizon=t, method=method, source=source, preset=preset) for e, t in SETTINGS]
             if any(cells):
-                body.append([f"{METHOD_NAMES[method]} ({source})"] + cells)
+                body.append([f"{_display(method, preset)} ({source})"] + cells)
     out += [_table(["Method"] + cols, body), "", "## Table 2: planning time per episode (s, these 2 CPU cores)", ""]
     body = []
-    for method, source in (("mpc_cem", "none"), ("mpc_gd", "none"), ("gvpwm", "oracle"), ("unipi", "oracle")):
-        body.append([METHOD_NAMES[method]] + [_cell(rows, "plan_s_mean", env=e, horizon=t, method=method,
-                                                    source=source) for e, t in SETTINGS])
+    for method, source, preset in (("mpc_cem", "none", "paper"), ("mpc_gd", "none", "paper"),
+                                   ("gvpwm", "oracle", "paper"), ("gvpwm", "oracle", "tuned"),
+                                   ("unipi", "oracle", "paper")):
+        body.append([_display(method, preset)] + [_cell(rows, "plan_s_mean", env=e, horizon=t, method=method,
+                                                        source=source, preset=preset) for e, t in SETTINGS])
     out += [_table(["Method"] + cols, body), "", "## Table 3: degraded video plans, Push-T T=25", ""]
     sources = [s for s in SOURCE_ORDER if s != "none"]
-    body = [[METHOD_NAMES[m]] + [_cell(rows, env="pusht", horizon=25, method=m, source=s) for s in sources]
-            for m in ("gvpwm", "unipi")]
+    body = [[_display(m, p)] + [_cell(rows, env="pusht", horizon=25, method=m, source=s, preset=p) for s in sources]
+            for m, p in (("gvpwm", "paper"), ("gvpwm", "tuned"), ("unipi", "paper"))]
     out += [_table(["Method"] + sources, body), "", "## Table 4: ablations of GVP-WM, Push-T T=25", ""]
     ablations = sorted({r["method"] for r in rows if r["method"] not in METHOD_NAMES})
     body = [[a] + [_cell(rows, env="pusht", horizon=25, method=a, source=s) for s in ("oracle", "mb10", "none")]
@@ -93,7 +105,8 @@ def render_report(rows: list[dict]) -> str:
     variants = [r for r in rows if r.get("tag") or "severity" in r]
     if variants:
         out += ["## Other runs (tagged variants, severities)", ""]
-        body = [[r["env"], str(r["horizon"]), r["method"], r["source"], str(r.get("severity", "")), r.get("tag", ""),
+        body = [[r["env"], str(r["horizon"]), _display(r["method"], r.get("preset", "paper")), r["source"],
+                 str(r.get("severity", "")), r.get("tag", ""),
                  str(r["episodes"]), f"{r['success']:.2f}", f"{r['position_error_median']:.1f}",
                  f"{r.get('angle_error_deg_median', float('nan')):.1f}", f"{r['plan_s_mean']:.1f}"] for r in variants]
         out += [_table(["env", "T", "method", "source", "severity", "tag", "episodes", "success",
@@ -111,11 +124,13 @@ def plot_report(rows: list[dict], out_dir: Path) -> list[Path]:
     plain = [r for r in rows if not r.get("tag") and "severity" not in r]
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
     for ax, env in zip(axes, ("pusht", "wall")):
-        for method, source in (("gvpwm", "oracle"), ("mpc_cem", "none"), ("mpc_gd", "none"), ("unipi", "oracle")):
-            pts = sorted((r["horizon"], r["success"]) for r in plain
-                         if r["env"] == env and r["method"] == method and r["source"] == source)
+        for method, source, preset in (("gvpwm", "oracle", "paper"), ("gvpwm", "oracle", "tuned"),
+                                       ("mpc_cem", "none", "paper"), ("mpc_gd", "none", "paper"),
+                                       ("unipi", "oracle", "paper")):
+            pts = sorted((r["horizon"], r["success"]) for r in plain if r["env"] == env and r["method"] == method
+                         and r["source"] == source and r.get("preset", "paper") == preset)
             if pts:
-                ax.plot(*zip(*pts), marker="o", label=f"{METHOD_NAMES[method]} ({source})")
+                ax.plot(*zip(*pts), marker="o", label=f"{_display(method, preset)} ({source})")
         ax.set(title="Push-T" if env == "pusht" else "Wall", xlabel="horizon T", ylabel="success", ylim=(-0.02, 1.02))
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=8)
@@ -125,11 +140,12 @@ def plot_report(rows: list[dict], out_dir: Path) -> list[Path]:
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(5, 3.6))
-    for method in ("gvpwm", "unipi"):
+    for method, preset in (("gvpwm", "paper"), ("gvpwm", "tuned"), ("unipi", "paper")):
         pts = [(k, r["success"]) for k, s in ((0, "oracle"), (3, "mb3"), (5, "mb5"), (10, "mb10")) for r in plain
-               if r["env"] == "pusht" and r["horizon"] == 25 and r["method"] == method and r["source"] == s]
+               if r["env"] == "pusht" and r["horizon"] == 25 and r["method"] == method and r["source"] == s
+               and r.get("preset", "paper") == preset]
         if pts:
-            ax.plot(*zip(*sorted(pts)), marker="o", label=METHOD_NAMES[method])
+            ax.plot(*zip(*sorted(pts)), marker="o", label=_display(method, preset))
     ax.set(title="Push-T T=25 under motion blur", xlabel="blur k (0 = oracle)", ylabel="success", ylim=(-0.02, 1.02))
     if ax.get_legend_handles_labels()[0]:
         ax.legend()
@@ -142,7 +158,7 @@ def plot_report(rows: list[dict], out_dir: Path) -> list[Path]:
     labels, values = [], []
     for r in plain:
         if r["method"] in METHOD_NAMES and r["source"] in ("oracle", "none"):
-            labels.append(f"{METHOD_NAMES[r['method']]}\n{r['env']} T={r['horizon']}")
+            labels.append(f"{_display(r['method'], r.get('preset', 'paper'))}\n{r['env']} T={r['horizon']}")
             values.append(r["plan_s_mean"])
     if values:
         ax.barh(range(len(values)), values)

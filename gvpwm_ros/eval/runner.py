@@ -32,6 +32,8 @@ class EvalSpec:
     """Corruption severity for the synthetic sources."""
     ablation: str | None = None
     """An Appendix B ablation of GVP-WM (planning.config.ABLATIONS)."""
+    preset: str = "paper"
+    """The GVP-WM configuration: "paper" (Appendix C) or "tuned" (planning.config.tuned_config)."""
     n: int = 50
     """Tasks of the set to run (the first n)."""
     world_model: str | None = None
@@ -55,10 +57,18 @@ class EvalSpec:
             raise ValueError("unipi executes a video plan: pass a --source")
         if self.method == "gvpwm" and self.source == "none" and self.ablation != "no_video_guidance":
             raise ValueError("gvpwm needs a video source (or --ablation no_video_guidance)")
+        from gvpwm_ros.planning.config import PRESETS
+
+        if self.preset not in PRESETS:
+            raise ValueError(f"unknown preset {self.preset!r}: expected one of {', '.join(PRESETS)}")
+        if self.preset != "paper" and self.method != "gvpwm":
+            raise ValueError(f"presets apply to gvpwm only, not {self.method}")
 
     @property
     def name(self) -> str:
         parts = [self.env, f"T{self.horizon}", self.method, self.source]
+        if self.preset != "paper":
+            parts.append(self.preset)
         if self.severity is not None:
             parts.append(f"s{self.severity:g}")
         if self.ablation:
@@ -89,7 +99,8 @@ def _init_worker(spec_dict: dict) -> None:
     _WORKER["spec"] = spec
     _WORKER["tasks"] = {t.task_id: t for t in tasks}
     _WORKER["planner"] = make_planner(spec.method, spec.env, spec.horizon, world_model=spec.world_model,
-                                      idm=spec.idm, ablation=spec.ablation, overrides=spec.overrides or None)
+                                      idm=spec.idm, ablation=spec.ablation, overrides=spec.overrides or None,
+                                      preset=spec.preset)
 
 
 def _run_one(task_id: str) -> dict:
@@ -98,7 +109,7 @@ def _run_one(task_id: str) -> dict:
     spec: EvalSpec = _WORKER["spec"]
     record = run_episode(_WORKER["tasks"][task_id], _WORKER["planner"], spec.source, spec.resolution,
                          severity=spec.severity, method=spec.label)
-    record.update(setting=spec.name, ablation=spec.ablation, tag=spec.tag)
+    record.update(setting=spec.name, ablation=spec.ablation, tag=spec.tag, preset=spec.preset)
     return record
 
 

@@ -176,6 +176,37 @@ def paper_config(env: str, horizon: int) -> GVPWMConfig:
     return GVPWMConfig(gamma=1.5) if horizon <= 25 else GVPWMConfig()
 
 
+def tuned_config(env: str, horizon: int) -> GVPWMConfig:
+    """Settings tuned for the shipped keypoint world models, measured on the first 20 Push-T T=25 tasks with the
+    oracle video (results/eval/COMMANDS.md has every run). Push-T departs from the paper in three ways:
+    - MSE video alignment: the keypoint latent is coordinates in [-1, 1], so the cosine loss's scale invariance
+      compares directions from the image centre, which says little (paper settings: 0/20; MSE: 4/20).
+    - lambda_v = 1000: the video plan is followed closely and the world model supplies the actions that realise
+      it (the dynamics stay hard constraints). Our model is twice as wrong off the expert's distribution as on it,
+      and a planner that weighs the terminal goal strongly goes there and exploits it. At this budget lambda_v
+      10: 3/20, 30: 6/20, 100: 9/20, 300: 11/20, 1000: 16/20, 3000: 14/20. A video that breaks physics is
+      followed only as far as the dynamics allow, so weigh it less where plans are poor (Table 3 measures it).
+    - I_alm = O_alm = 10 with gamma = 2.8 (rho reaches rho_max = 1e4 after 9 outer steps, as the paper's 1.9 does
+      after 15 of 25): 100 Adam steps per MPC step instead of 625, about 20 s per episode instead of 100, with no
+      loss of success (lambda_v 30: 6/20 with either budget).
+    Wall keeps the paper's settings, which reach 17/20 at T=25."""
+    config = paper_config(env, horizon)
+    if env == "wall":
+        return config
+    return dataclasses.replace(config, alignment="mse", lambda_v=1000.0, I_alm=10, O_alm=10, gamma=2.8)
+
+
+PRESETS = {"paper": paper_config, "tuned": tuned_config}
+"""Named GVP-WM configurations per (env, horizon): the paper's (Appendix C) and ours for the shipped world models."""
+
+
+def preset_config(preset: str, env: str, horizon: int) -> GVPWMConfig:
+    """The GVP-WM configuration of a named preset (a key of PRESETS) for a setting."""
+    if preset not in PRESETS:
+        raise ValueError(f"unknown GVP-WM preset {preset!r}: expected one of {', '.join(PRESETS)}")
+    return PRESETS[preset](env, horizon)
+
+
 @dataclass
 class CEMConfig:
     """MPC-CEM on the world model, after DINO-WM: Gaussian over normalised action chunks, refit to the top-k."""

@@ -17,16 +17,19 @@ def default_checkpoint(env: str, kind: str = "wm") -> Path:
 
 
 def make_planner(method: str, env: str, horizon: int, world_model=None, idm: str | Path | None = None,
-                 ablation: str | None = None, overrides: dict | None = None) -> Planner:
+                 ablation: str | None = None, overrides: dict | None = None, preset: str = "paper") -> Planner:
     """A planner for (env, horizon).
 
     method: gvpwm | mpc_cem | mpc_gd | unipi. world_model: a loaded model or a checkpoint path (default: shipped).
-    ablation: a key of planning.config.ABLATIONS (gvpwm only). overrides: config fields to change, by name; an
+    ablation: a key of planning.config.ABLATIONS (gvpwm only). preset: the GVP-WM configuration the ablation and
+    overrides start from, "paper" (Appendix C) or "tuned" (planning.config.tuned_config). overrides: config fields to change, by name; an
     unknown name is an error (nothing is silently ignored)."""
     if method not in METHODS:
         raise ValueError(f"unknown planner method {method!r}: expected one of {', '.join(METHODS)}")
     if ablation is not None and method != "gvpwm":
         raise ValueError(f"ablations apply to gvpwm only, not {method}")
+    if preset != "paper" and method != "gvpwm":
+        raise ValueError(f"presets apply to gvpwm only, not {method}")
     if method == "unipi":
         from gvpwm_ros.planning.unipi import UniPiPlanner
 
@@ -35,7 +38,7 @@ def make_planner(method: str, env: str, horizon: int, world_model=None, idm: str
         return UniPiPlanner.from_checkpoint(idm or default_checkpoint(env, "idm"))
 
     from gvpwm_ros.planning.cem import CEMPlanner
-    from gvpwm_ros.planning.config import CEMConfig, GDConfig, paper_config, with_ablation
+    from gvpwm_ros.planning.config import CEMConfig, GDConfig, preset_config, with_ablation
     from gvpwm_ros.planning.gd import GDPlanner
     from gvpwm_ros.planning.gvpwm import GVPWMPlanner
     from gvpwm_ros.world_model.model import load_checkpoint
@@ -43,7 +46,7 @@ def make_planner(method: str, env: str, horizon: int, world_model=None, idm: str
     if world_model is None or isinstance(world_model, (str, Path)):
         world_model, _ = load_checkpoint(world_model or default_checkpoint(env, "wm"))
     if method == "gvpwm":
-        config = paper_config(env, horizon)
+        config = preset_config(preset, env, horizon)
         if ablation:
             config = with_ablation(config, ablation)
         return GVPWMPlanner(world_model, _override(config, overrides))

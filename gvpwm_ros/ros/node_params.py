@@ -48,6 +48,8 @@ PLANNER_NODE = (
     Param("method", "gvpwm", "planner: gvpwm, mpc_cem, mpc_gd or unipi"),
     Param("world_model", "", "world-model checkpoint (.pt); empty: the shipped gvpwm_ros/checkpoints/<env>_wm.pt"),
     Param("idm", "", "inverse-dynamics checkpoint for unipi; empty: the shipped <env>_idm.pt"),
+    Param("preset", "paper", "GVP-WM configuration the ablation and overrides start from: paper (Appendix C) or "
+          "tuned (gvpwm_ros.planning.config.tuned_config, for the shipped world models)"),
     Param("ablation", "", "GVP-WM ablation (a key of gvpwm_ros.planning.config.ABLATIONS); empty: none"),
     Param("planner_overrides", "{}", "planner config fields to change, as a JSON object, e.g. "
           "{\"I_alm\": 10, \"C\": 100}; unknown names are an error"),

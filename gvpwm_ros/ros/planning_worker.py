@@ -114,8 +114,13 @@ class Job:
     received_s: float = field(default_factory=time.perf_counter)
 
 
-def method_uses_video(method: str, ablation: str = "", overrides: dict | None = None) -> bool:
-    """Whether a planner configuration needs the video plan (gvpwm unless its video guidance is ablated; unipi)."""
+def method_uses_video(method: str, ablation: str = "", overrides: dict | None = None, preset: str = "paper") -> bool:
+    """Whether a planner configuration needs the video plan (gvpwm unless its video guidance is ablated; unipi).
+    An unknown preset is a ValueError here, when the node starts, not at its first task."""
+    from gvpwm_ros.planning.config import PRESETS
+
+    if preset not in PRESETS:
+        raise ValueError(f"unknown GVP-WM preset {preset!r}: expected one of {', '.join(PRESETS)}")
     if method == "unipi":
         return True
     if method != "gvpwm":
@@ -124,7 +129,7 @@ def method_uses_video(method: str, ablation: str = "", overrides: dict | None = 
 
     from gvpwm_ros.planning.config import GVPWMConfig, with_ablation
 
-    config = with_ablation(GVPWMConfig(), ablation) if ablation else GVPWMConfig()
+    config = with_ablation(GVPWMConfig(), ablation) if ablation else GVPWMConfig()  # presets keep the video terms
     known = {f.name for f in dataclasses.fields(config)}
     return dataclasses.replace(config, **{k: v for k, v in (overrides or {}).items() if k in known}).uses_video
 
