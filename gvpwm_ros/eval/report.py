@@ -26,7 +26,7 @@ def summarise(out_dir: Path = RESULTS_DIR) -> list[dict]:
     for path in sorted((Path(out_dir) / "runs").glob("*.jsonl")):
         for r in load_records(path):
             key = (r["env"], r["horizon"], r["method"], r["source"], r.get("severity"), r.get("tag", ""),
-                   r.get("preset", "paper"))
+                   _preset(r))
             groups[key].append(r)
     rows = []
     for (env, horizon, method, source, severity, tag, preset), rs in sorted(groups.items(), key=lambda kv: str(kv[0])):
@@ -49,12 +49,17 @@ def summarise(out_dir: Path = RESULTS_DIR) -> list[dict]:
 
 def _cell(rows: list[dict], key: str = "success", preset: str = "paper", **match) -> str:
     hits = [r for r in rows if all(r.get(k) == v for k, v in match.items()) and not r.get("tag")
-            and "severity" not in r and r.get("preset", "paper") == preset]
+            and "severity" not in r and _preset(r) == preset]
     if not hits:
         return ""
     r = hits[0]
     value = f"{r[key]:.2f}" if key == "success" else f"{r[key]:.1f}"
     return value if r["episodes"] == 50 else f"{value} (n={r['episodes']})"
+
+
+def _preset(r: dict) -> str:
+    """The GVP-WM preset of a record or summary row (records and rows of the paper's configuration carry none)."""
+    return r.get("preset", "paper")
 
 
 def _display(method: str, preset: str = "paper") -> str:
@@ -105,7 +110,7 @@ def render_report(rows: list[dict]) -> str:
     variants = [r for r in rows if r.get("tag") or "severity" in r]
     if variants:
         out += ["## Other runs (tagged variants, severities)", ""]
-        body = [[r["env"], str(r["horizon"]), _display(r["method"], r.get("preset", "paper")), r["source"],
+        body = [[r["env"], str(r["horizon"]), _display(r["method"], _preset(r)), r["source"],
                  str(r.get("severity", "")), r.get("tag", ""),
                  str(r["episodes"]), f"{r['success']:.2f}", f"{r['position_error_median']:.1f}",
                  f"{r.get('angle_error_deg_median', float('nan')):.1f}", f"{r['plan_s_mean']:.1f}"] for r in variants]
@@ -128,7 +133,7 @@ def plot_report(rows: list[dict], out_dir: Path) -> list[Path]:
                                        ("mpc_cem", "none", "paper"), ("mpc_gd", "none", "paper"),
                                        ("unipi", "oracle", "paper")):
             pts = sorted((r["horizon"], r["success"]) for r in plain if r["env"] == env and r["method"] == method
-                         and r["source"] == source and r.get("preset", "paper") == preset)
+                         and r["source"] == source and _preset(r) == preset)
             if pts:
                 ax.plot(*zip(*pts), marker="o", label=f"{_display(method, preset)} ({source})")
         ax.set(title="Push-T" if env == "pusht" else "Wall", xlabel="horizon T", ylabel="success", ylim=(-0.02, 1.02))
@@ -143,7 +148,7 @@ def plot_report(rows: list[dict], out_dir: Path) -> list[Path]:
     for method, preset in (("gvpwm", "paper"), ("gvpwm", "tuned"), ("unipi", "paper")):
         pts = [(k, r["success"]) for k, s in ((0, "oracle"), (3, "mb3"), (5, "mb5"), (10, "mb10")) for r in plain
                if r["env"] == "pusht" and r["horizon"] == 25 and r["method"] == method and r["source"] == s
-               and r.get("preset", "paper") == preset]
+               and _preset(r) == preset]
         if pts:
             ax.plot(*zip(*sorted(pts)), marker="o", label=_display(method, preset))
     ax.set(title="Push-T T=25 under motion blur", xlabel="blur k (0 = oracle)", ylabel="success", ylim=(-0.02, 1.02))
@@ -158,7 +163,7 @@ def plot_report(rows: list[dict], out_dir: Path) -> list[Path]:
     labels, values = [], []
     for r in plain:
         if r["method"] in METHOD_NAMES and r["source"] in ("oracle", "none"):
-            labels.append(f"{_display(r['method'], r.get('preset', 'paper'))}\n{r['env']} T={r['horizon']}")
+            labels.append(f"{_display(r['method'], _preset(r))}\n{r['env']} T={r['horizon']}")
             values.append(r["plan_s_mean"])
     if values:
         ax.barh(range(len(values)), values)

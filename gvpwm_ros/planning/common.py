@@ -32,9 +32,7 @@ def action_bounds(world_model: LatentWorldModel, device, dtype,
     where its training data is thin (on Push-T the planner's largest actions were twice the expert's largest)."""
     low = torch.as_tensor(world_model.action_low, device=device, dtype=dtype).reshape(-1)
     high = torch.as_tensor(world_model.action_high, device=device, dtype=dtype).reshape(-1)
-    if limit is not None:
-        if not limit > 0:
-            raise ValueError(f"action_limit must be > 0 (raw env action units) or None, got {limit!r}")
+    if limit is not None:  # > 0, checked by the planner configs
         k = world_model.frameskip
         env_dim = low.numel() // k
         raw = torch.full((k, env_dim), float(limit))

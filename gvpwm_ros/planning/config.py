@@ -200,10 +200,15 @@ PRESETS = {"paper": paper_config, "tuned": tuned_config}
 """Named GVP-WM configurations per (env, horizon): the paper's (Appendix C) and ours for the shipped world models."""
 
 
-def preset_config(preset: str, env: str, horizon: int) -> GVPWMConfig:
-    """The GVP-WM configuration of a named preset (a key of PRESETS) for a setting."""
+def check_preset(preset: str) -> None:
+    """ValueError naming the choices unless `preset` is a key of PRESETS."""
     if preset not in PRESETS:
         raise ValueError(f"unknown GVP-WM preset {preset!r}: expected one of {', '.join(PRESETS)}")
+
+
+def preset_config(preset: str, env: str, horizon: int) -> GVPWMConfig:
+    """The GVP-WM configuration of a named preset (a key of PRESETS) for a setting."""
+    check_preset(preset)
     return PRESETS[preset](env, horizon)
 
 
@@ -224,9 +229,7 @@ class CEMConfig:
     K: int = 1
     """Model steps executed per MPC step."""
     action_limit: float | None = None
-    """Narrower action bounds: raw env actions within [-action_limit, action_limit] per dimension (Push-T: the PD
-    target moves at most 100 * action_limit units per env step); None: the world model's data bounds. The expert
-    pushes of the Push-T task sets stay within 0.45."""
+    """Raw action bound per dimension, as GVPWMConfig.action_limit; None: the world model's data bounds."""
     seed: int = 0
     """Seeds the sampling; re-applied at every reset."""
 
@@ -259,9 +262,7 @@ class GDConfig:
     K: int = 1
     """Model steps executed per MPC step."""
     action_limit: float | None = None
-    """Narrower action bounds: raw env actions within [-action_limit, action_limit] per dimension (Push-T: the PD
-    target moves at most 100 * action_limit units per env step); None: the world model's data bounds. The expert
-    pushes of the Push-T task sets stay within 0.45."""
+    """Raw action bound per dimension, as GVPWMConfig.action_limit; None: the world model's data bounds."""
 
     def __post_init__(self) -> None:
         _check_positive(self, "steps", "lr", "K")

@@ -21,9 +21,9 @@ def make_planner(method: str, env: str, horizon: int, world_model=None, idm: str
     """A planner for (env, horizon).
 
     method: gvpwm | mpc_cem | mpc_gd | unipi. world_model: a loaded model or a checkpoint path (default: shipped).
-    ablation: a key of planning.config.ABLATIONS (gvpwm only). preset: the GVP-WM configuration the ablation and
-    overrides start from, "paper" (Appendix C) or "tuned" (planning.config.tuned_config). overrides: config fields to change, by name; an
-    unknown name is an error (nothing is silently ignored)."""
+    ablation: a key of planning.config.ABLATIONS (gvpwm only). preset (gvpwm only): the configuration the ablation
+    and overrides start from, "paper" (Appendix C) or "tuned" (planning.config.tuned_config). overrides: config
+    fields to change, by name; an unknown name is an error (nothing is silently ignored)."""
     if method not in METHODS:
         raise ValueError(f"unknown planner method {method!r}: expected one of {', '.join(METHODS)}")
     if ablation is not None and method != "gvpwm":

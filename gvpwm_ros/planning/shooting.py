@@ -31,14 +31,14 @@ def shift_plan(previous: torch.Tensor | None, steps: int, n: int, fill: torch.Te
 class ShootingPlanner(Planner):
     """Receding-horizon bookkeeping; subclasses set `self.fill` and implement `_solve` and `_chunk`.
 
-    The config needs `K` (model steps executed per solve) and `horizon` (None: the remaining T - t)."""
+    The config needs `K` (model steps executed per solve), `horizon` (None: the remaining T - t) and
+    `action_limit` (None: the world model's action bounds)."""
 
     def __init__(self, world_model: LatentWorldModel, config) -> None:
         self.world_model = world_model
         self.config = config
         self.device, self.dtype = device_and_dtype(world_model)
-        self.low, self.high = action_bounds(world_model, self.device, self.dtype,
-                                             getattr(config, "action_limit", None))
+        self.low, self.high = action_bounds(world_model, self.device, self.dtype, config.action_limit)
         self.horizon: int | None = None
 
     def reset(self, problem: PlanningProblem) -> None:

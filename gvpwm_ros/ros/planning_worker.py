@@ -117,10 +117,9 @@ class Job:
 def method_uses_video(method: str, ablation: str = "", overrides: dict | None = None, preset: str = "paper") -> bool:
     """Whether a planner configuration needs the video plan (gvpwm unless its video guidance is ablated; unipi).
     An unknown preset is a ValueError here, when the node starts, not at its first task."""
-    from gvpwm_ros.planning.config import PRESETS
+    from gvpwm_ros.planning.config import check_preset
 
-    if preset not in PRESETS:
-        raise ValueError(f"unknown GVP-WM preset {preset!r}: expected one of {', '.join(PRESETS)}")
+    check_preset(preset)
     if method == "unipi":
         return True
     if method != "gvpwm":
