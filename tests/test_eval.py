@@ -87,3 +87,19 @@ def test_bad_settings_are_rejected(wm_path):
         make_planner("gvpwm", "pusht", 25, world_model=wm_path, overrides={"lambda_x": 1})
     with pytest.raises(FileNotFoundError, match="nope.pt"):
         make_planner("gvpwm", "pusht", 25, world_model="/tmp/nope.pt")
+
+
+def test_report_table4_keeps_each_presets_ablations_apart():
+    from gvpwm_ros.eval.report import render_report
+
+    def row(method, success, preset=None, source="oracle"):
+        r = {"env": "pusht", "horizon": 25, "method": method, "source": source, "episodes": 20, "success": success,
+             "plan_s_mean": 10.0, "position_error_median": 5.0}
+        return {**r, "preset": preset} if preset else r
+
+    rows = [row("gvpwm", 0.1), row("no_refinement", 0.05), row("gvpwm", 0.8, "tuned"),
+            row("no_refinement", 0.7, "tuned"), row("open_loop", 0.3, "tuned", source="mb10")]
+    table4 = render_report(rows).split("## Table 4")[1].split("\n\n")[1].splitlines()[2:]
+    assert table4 == ["| no_refinement | 0.05 (n=20) |  |  |", "| GVP-WM | 0.10 (n=20) |  |  |",
+                      "| no_refinement tuned | 0.70 (n=20) |  |  |", "| open_loop tuned |  | 0.30 (n=20) |  |",
+                      "| GVP-WM tuned | 0.80 (n=20) |  |  |"]

@@ -102,10 +102,13 @@ def render_report(rows: list[dict]) -> str:
             for m, p in (("gvpwm", "paper"), ("gvpwm", "tuned"), ("unipi", "paper"))]
     out += [_table(["Method"] + sources, body), "", "## Table 4: ablations of GVP-WM, Push-T T=25", ""]
     ablations = sorted({r["method"] for r in rows if r["method"] not in METHOD_NAMES})
-    body = [[a] + [_cell(rows, env="pusht", horizon=25, method=a, source=s) for s in ("oracle", "mb10", "none")]
-            for a in ablations]
-    body.append(["GVP-WM"] + [_cell(rows, env="pusht", horizon=25, method="gvpwm", source=s)
-                              for s in ("oracle", "mb10", "none")])
+    body = []
+    for preset in ("paper", "tuned"):  # each preset's ablations next to the preset itself
+        for method in (*ablations, "gvpwm"):
+            cells = [_cell(rows, env="pusht", horizon=25, method=method, source=s, preset=preset)
+                     for s in ("oracle", "mb10", "none")]
+            if any(cells):
+                body.append([_display(method, preset)] + cells)
     out += [_table(["Variant", "oracle", "mb10", "none"], body), ""]
     variants = [r for r in rows if r.get("tag") or "severity" in r]
     if variants:
