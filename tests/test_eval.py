@@ -97,9 +97,10 @@ def test_report_table4_keeps_each_presets_ablations_apart():
              "plan_s_mean": 10.0, "position_error_median": 5.0}
         return {**r, "preset": preset} if preset else r
 
-    rows = [row("gvpwm", 0.1), row("no_refinement", 0.05), row("gvpwm", 0.8, "tuned"),
+    rows = [row("gvpwm", 0.1), row("no_refinement", 0.05), {**row("gvpwm", 0.62, "tuned"), "episodes": 50,
+                                                            "success_first_20": 0.8},
             row("no_refinement", 0.7, "tuned"), row("open_loop", 0.3, "tuned", source="mb10")]
     table4 = render_report(rows).split("## Table 4")[1].split("\n\n")[1].splitlines()[2:]
     assert table4 == ["| no_refinement | 0.05 (n=20) |  |  |", "| GVP-WM | 0.10 (n=20) |  |  |",
                       "| no_refinement tuned | 0.70 (n=20) |  |  |", "| open_loop tuned |  | 0.30 (n=20) |  |",
-                      "| GVP-WM tuned | 0.80 (n=20) |  |  |"]
+                      "| GVP-WM tuned | 0.80 (n=20; 0.62 on n=50) |  |  |"]

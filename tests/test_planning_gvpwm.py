@@ -414,14 +414,13 @@ def test_tuned_preset_departs_from_the_paper_only_where_documented():
     from gvpwm_ros.planning.config import PRESETS, preset_config, tuned_config
 
     assert set(PRESETS) == {"paper", "tuned"} and preset_config("paper", "pusht", 50) == paper_config("pusht", 50)
-    for T in (25, 50, 80):
-        tuned, paper = tuned_config("pusht", T), paper_config("pusht", T)
+    for env, T in (("pusht", 25), ("pusht", 50), ("pusht", 80), ("wall", 25), ("wall", 50)):
+        tuned, paper = tuned_config(env, T), paper_config(env, T)
         changed = {f.name for f in dataclasses.fields(tuned) if getattr(tuned, f.name) != getattr(paper, f.name)}
         assert changed == {"alignment", "lambda_v", "I_alm", "O_alm", "gamma"}, changed
         assert tuned.alignment == "mse" and tuned.lambda_v > paper.lambda_v and tuned.I_alm * tuned.O_alm == 100
         # The penalty still reaches rho_max within the solve, as the paper's schedule does.
         assert tuned.rho_0 * tuned.gamma ** (tuned.O_alm - 1) >= tuned.rho_max
-    assert tuned_config("wall", 25) == paper_config("wall", 25)
     with pytest.raises(ValueError, match="unknown GVP-WM preset 'best'"):
         preset_config("best", "pusht", 25)
 

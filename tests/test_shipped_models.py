@@ -54,20 +54,21 @@ def test_shipped_world_model_matches_its_manifest(env):
         assert np.median(errors) <= 1.5 * stated + 2.0, (name, np.median(errors), stated)
 
 
-def test_shipped_inverse_dynamics_model_matches_its_manifest():
-    """UniPi's shipped IDM (Push-T): on fresh expert episodes its action chunks are as accurate as its manifest's
-    validation figure says, and far better than predicting the mean action."""
+@pytest.mark.parametrize("env", ["pusht", "wall"])
+def test_shipped_inverse_dynamics_model_matches_its_manifest(env):
+    """UniPi's shipped IDMs: on fresh expert episodes their action chunks are as accurate as their manifests'
+    validation figures say, and far better than predicting the mean action."""
     from gvpwm_ros.planning.inverse_dynamics import load_idm
 
     torch.set_num_threads(1)
-    manifest = json.loads((CKPT / "pusht_idm.json").read_text())
+    manifest = json.loads((CKPT / f"{env}_idm.json").read_text())
     path = CKPT / manifest["checkpoint"]
     assert path.stat().st_size <= 20 * 1024 * 1024
     model = load_idm(path)
     k = model.cfg.frameskip
     errors, baseline = [], []
     with torch.no_grad():
-        for ep in fresh_expert_frames("pusht"):
+        for ep in fresh_expert_frames(env):
             starts = np.arange(0, len(ep["obs"]) - k - 1, 3)
             target = model.normalize_actions(torch.from_numpy(ep["action"][starts[:, None] + np.arange(k)]))
             pred = model(torch.from_numpy(ep["obs"][starts]), torch.from_numpy(ep["obs"][starts + k]))

@@ -17,6 +17,8 @@ from gvpwm_ros.eval.runner import RESULTS_DIR, load_records
 
 SETTINGS = [("pusht", 25), ("pusht", 50), ("pusht", 80), ("wall", 25), ("wall", 50)]
 METHOD_NAMES = {"mpc_cem": "MPC-CEM", "mpc_gd": "MPC-GD", "unipi": "UniPi", "gvpwm": "GVP-WM"}
+FIRST = 20
+"""Ablations and variants run on a task set's first FIRST tasks; longer runs also report their success there."""
 SOURCE_ORDER = ["none", "oracle", "mb3", "mb5", "mb10", "teleport", "bilocation", "morph", "rigid_violation"]
 
 
@@ -34,6 +36,9 @@ def summarise(out_dir: Path = RESULTS_DIR) -> list[dict]:
                "success": round(float(np.mean([r["success"] for r in rs])), 4),
                "plan_s_mean": round(float(np.mean([r["plan_s"] for r in rs])), 2),
                "position_error_median": round(float(np.median([r["position_error"] for r in rs])), 2)}
+        if len(rs) > FIRST:  # what the shorter runs on the first tasks (ablations, variants) compare with
+            first = sorted(rs, key=lambda r: r["task_id"])[:FIRST]
+            row[f"success_first_{FIRST}"] = round(float(np.mean([r["success"] for r in first])), 4)
         if severity is not None:
             row["severity"] = severity
         if tag:
@@ -47,13 +52,17 @@ def summarise(out_dir: Path = RESULTS_DIR) -> list[dict]:
     return rows
 
 
-def _cell(rows: list[dict], key: str = "success", preset: str = "paper", **match) -> str:
+def _cell(rows: list[dict], key: str = "success", preset: str = "paper", first: bool = False, **match) -> str:
+    """One table cell; with first=True a longer run's success is given on the first FIRST tasks too (Table 4:
+    the ablations ran there, and the tasks differ in difficulty)."""
     hits = [r for r in rows if all(r.get(k) == v for k, v in match.items()) and not r.get("tag")
             and "severity" not in r and _preset(r) == preset]
     if not hits:
         return ""
     r = hits[0]
     value = f"{r[key]:.2f}" if key == "success" else f"{r[key]:.1f}"
+    if first and key == "success" and f"success_first_{FIRST}" in r:
+        return f"{r[f'success_first_{FIRST}']:.2f} (n={FIRST}; {value} on n={r['episodes']})"
     return value if r["episodes"] == 50 else f"{value} (n={r['episodes']})"
 
 
@@ -78,7 +87,9 @@ def render_report(rows: list[dict]) -> str:
     cols = [f"{'Push-T' if e == 'pusht' else 'Wall'} T={t}" for e, t in SETTINGS]
     out = ["# Evaluation report", "",
            "Success on the fixed task sets (50 tasks per setting unless n= says otherwise), same world model for every "
-           "world-model planner. Made by `gvpwm eval report` from results/eval/runs/*.jsonl.", "",
+           "world-model planner. Made by `gvpwm eval report` from results/eval/runs/*.jsonl. In Tables 3 and 4, where "
+           f"shorter runs used a set's first {FIRST} tasks, a cell \"a (n={FIRST}; b on n=50)\" gives a longer run's "
+           f"success a on those {FIRST} tasks and b on all of its own.", "",
            "## Table 1: success rate", ""]
     body = []
     for method in ("mpc_cem", "mpc_gd"):
@@ -98,14 +109,15 @@ def render_report(rows: list[dict]) -> str:
                                                         source=source, preset=preset) for e, t in SETTINGS])
     out += [_table(["Method"] + cols, body), "", "## Table 3: degraded video plans, Push-T T=25", ""]
     sources = [s for s in SOURCE_ORDER if s != "none"]
-    body = [[_display(m, p)] + [_cell(rows, env="pusht", horizon=25, method=m, source=s, preset=p) for s in sources]
+    body = [[_display(m, p)] + [_cell(rows, env="pusht", horizon=25, method=m, source=s, preset=p, first=True)
+                                 for s in sources]
             for m, p in (("gvpwm", "paper"), ("gvpwm", "tuned"), ("unipi", "paper"))]
     out += [_table(["Method"] + sources, body), "", "## Table 4: ablations of GVP-WM, Push-T T=25", ""]
     ablations = sorted({r["method"] for r in rows if r["method"] not in METHOD_NAMES})
     body = []
     for preset in ("paper", "tuned"):  # each preset's ablations next to the preset itself
         for method in (*ablations, "gvpwm"):
-            cells = [_cell(rows, env="pusht", horizon=25, method=method, source=s, preset=preset)
+            cells = [_cell(rows, env="pusht", horizon=25, method=method, source=s, preset=preset, first=True)
                      for s in ("oracle", "mb10", "none")]
             if any(cells):
                 body.append([_display(method, preset)] + cells)

@@ -178,7 +178,7 @@ def paper_config(env: str, horizon: int) -> GVPWMConfig:
 
 def tuned_config(env: str, horizon: int) -> GVPWMConfig:
     """Settings tuned for the shipped keypoint world models, measured on the first 20 Push-T T=25 tasks with the
-    oracle video (results/eval/COMMANDS.md has every run). Push-T departs from the paper in three ways:
+    oracle video (results/eval/COMMANDS.md has every run). Both envs depart from the paper in three ways:
     - MSE video alignment: the keypoint latent is coordinates in [-1, 1], so the cosine loss's scale invariance
       compares directions from the image centre, which says little (paper settings: 0/20; MSE: 4/20).
     - lambda_v = 1000: the video plan is followed closely and the world model supplies the actions that realise
@@ -189,10 +189,9 @@ def tuned_config(env: str, horizon: int) -> GVPWMConfig:
     - I_alm = O_alm = 10 with gamma = 2.8 (rho reaches rho_max = 1e4 after 9 outer steps, as the paper's 1.9 does
       after 15 of 25): 100 Adam steps per MPC step instead of 625, about 20 s per episode instead of 100, with no
       loss of success (lambda_v 30: 6/20 with either budget).
-    Wall keeps the paper's settings, which reach 17/20 at T=25."""
+    Wall, first 20 T=25 tasks: the paper's settings 17/20 in 142 s per episode; the paper's with 100 Adam steps
+    14/20; these settings 20/20 in 24 s. lambda_r stays the paper's per setting."""
     config = paper_config(env, horizon)
-    if env == "wall":
-        return config
     return dataclasses.replace(config, alignment="mse", lambda_v=1000.0, I_alm=10, O_alm=10, gamma=2.8)
 
 
