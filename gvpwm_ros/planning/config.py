@@ -177,7 +177,7 @@ def paper_config(env: str, horizon: int) -> GVPWMConfig:
 
 
 def tuned_config(env: str, horizon: int) -> GVPWMConfig:
-    """Settings tuned for the shipped keypoint world models, measured on the first 20 Push-T T=25 tasks with the
+    """Settings tuned for the shipped keypoint world models, measured on the first 20 T=25 tasks of each env with the
     oracle video (results/eval/COMMANDS.md has every run). Both envs depart from the paper in three ways:
     - MSE video alignment: the keypoint latent is coordinates in [-1, 1], so the cosine loss's scale invariance
       compares directions from the image centre, which says little (paper settings: 0/20; MSE: 4/20).
