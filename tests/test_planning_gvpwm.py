@@ -331,7 +331,7 @@ def test_total_cost_refinement_ranks_rollouts_by_the_whole_cost(alignment):
     planner = GVPWMPlanner(model, cfg)
     planner.W, planner.generator = 2, torch.Generator().manual_seed(0)
     planner.low, planner.high = model.action_low, model.action_high
-    chosen, info = planner._refine(sub, actions)
+    chosen, info = planner._refine(sub, None, actions)  # Z* is only read with a short refine_horizon
     # The same candidates again (same seed), each scored by C~ of its own rollout (dynamics exact: c = 0).
     planner.generator = torch.Generator().manual_seed(0)
     noise = torch.randn((cfg.C - 1, *actions.shape), generator=planner.generator)
@@ -348,7 +348,32 @@ def test_total_cost_refinement_ranks_rollouts_by_the_whole_cost(alignment):
     # Ranked by the terminal goal cost alone (the paper), the pick differs on this problem.
     planner.config = dataclasses.replace(cfg, refine_cost="goal")
     planner.generator = torch.Generator().manual_seed(0)
-    assert planner._refine(sub, actions)[1]["refine_index"] != best
+    assert planner._refine(sub, None, actions)[1]["refine_index"] != best
+
+
+def test_short_refine_horizon_tracks_the_solved_plan_and_keeps_the_tail():
+    model, sub, Z, actions, _ = tiny_problem()  # n = 2 decision steps
+    planner = GVPWMPlanner(model, GVPWMConfig(C=32, refine_horizon=1))
+    planner.W, planner.generator = 2, torch.Generator().manual_seed(0)
+    planner.low, planner.high = model.action_low, model.action_high
+    chosen, info = planner._refine(sub, Z, actions)
+    assert info["refine_horizon"] == 1
+    torch.testing.assert_close(chosen[1:], actions[1:])  # A*'s tail, untouched
+    # The same heads again: the pick is the one whose one-step state lands nearest z*_{t+1} = Z[0], not the goal.
+    planner.generator = torch.Generator().manual_seed(0)
+    noise = torch.randn((31, 1, 2), generator=planner.generator)
+    heads = torch.cat([actions[None, :1], (actions[:1] + 0.3 ** 0.5 * noise).clamp(model.action_low, model.action_high)])
+    z1 = rollout(model, sub.z_hist, sub.a_hist, heads)[:, 0, :2].detach()
+    to_plan = (z1 - Z[0, :2]).pow(2).mean(-1)
+    assert info["refine_index"] == int(to_plan.argmin())
+    assert info["refine_cost"] == pytest.approx(float(to_plan.min()), rel=1e-6)
+    assert info["refine_index"] != int((z1 - sub.z_goal).pow(2).mean(-1).argmin())  # the goal would pick another
+    # A horizon at least the remaining one is the paper's refinement (terminal goal cost over the whole rollout).
+    planner.config = GVPWMConfig(C=32, refine_horizon=5)
+    planner.generator = torch.Generator().manual_seed(0)
+    full = GVPWMPlanner(model, GVPWMConfig(C=32))
+    full.W, full.generator, full.low, full.high = 2, torch.Generator().manual_seed(0), planner.low, planner.high
+    torch.testing.assert_close(planner._refine(sub, Z, actions)[0], full._refine(sub, Z, actions)[0])
 
 
 def test_runs_are_deterministic():
@@ -391,7 +416,8 @@ def test_execute_k_steps_per_solve():
                                           ("rho_0", 0.0), ("gamma", 0.5), ("rho_max", 0.5), ("lr", 0.0), ("K", 0),
                                           ("C", 0), ("sigma2", -0.3), ("action_param", "sigmoid"),
                                           ("alignment", "l1"), ("adam_betas", (0.9, 1.5)),
-                                          ("action_limit", 0.0), ("refine_cost", "video")])
+                                          ("action_limit", 0.0), ("refine_cost", "video"),
+                                          ("refine_horizon", 0), ("refine_horizon", 2.5)])
 def test_bad_config_values_raise_naming_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         GVPWMConfig(**{field: value})
@@ -417,7 +443,9 @@ def test_tuned_preset_departs_from_the_paper_only_where_documented():
     for env, T in (("pusht", 25), ("pusht", 50), ("pusht", 80), ("wall", 25), ("wall", 50)):
         tuned, paper = tuned_config(env, T), paper_config(env, T)
         changed = {f.name for f in dataclasses.fields(tuned) if getattr(tuned, f.name) != getattr(paper, f.name)}
-        assert changed == {"alignment", "lambda_v", "I_alm", "O_alm", "gamma"}, changed
+        short_ranking = {"refine_horizon"} if env == "pusht" else set()  # Wall's model holds over the horizon
+        assert changed == {"alignment", "lambda_v", "I_alm", "O_alm", "gamma"} | short_ranking, changed
+        assert tuned.refine_horizon == (5 if env == "pusht" else None) and paper.refine_horizon is None
         assert tuned.alignment == "mse" and tuned.lambda_v > paper.lambda_v and tuned.I_alm * tuned.O_alm == 100
         # The penalty still reaches rho_max within the solve, as the paper's schedule does.
         assert tuned.rho_0 * tuned.gamma ** (tuned.O_alm - 1) >= tuned.rho_max

@@ -88,6 +88,13 @@ class GVPWMConfig:
     or "total", the whole cost C~ (lambda_v L_vid along the rollout + lambda_g L_goal + lambda_r L_act). With a
     world model that is wrong off the data, the lowest terminal cost of 500 noisy candidates is often the one
     that exploits the model's errors most; "total" also asks the rollout to stay with the video."""
+    refine_horizon: int | None = None
+    """h: model steps the refinement rolls each candidate out; None: the whole remaining horizon (the paper). With
+    h shorter than the remaining horizon the goal is out of a rollout's reach, so the candidates are ranked by how
+    close their state after h steps comes to the solve's own latent plan z*_{t+h} (which the collocation made both
+    goal-directed and close to feasible), and only their first h actions are perturbed (A*'s tail is kept). The
+    point: the world model's open-loop error grows with the rollout length, and a long rollout's lowest terminal
+    cost of C noisy candidates is often the one that exploits that error."""
 
     # Ablation switches (Appendix B).
     video_init: bool = True
@@ -124,6 +131,8 @@ class GVPWMConfig:
     def __post_init__(self) -> None:
         _check_non_negative(self, "lambda_v", "lambda_g", "lambda_r", "random_init_std")
         _check_positive(self, "I_alm", "O_alm", "rho_0", "lr", "K", "C", "sigma2")
+        if self.refine_horizon is not None and not (isinstance(self.refine_horizon, int) and self.refine_horizon > 0):
+            raise ValueError(f"GVPWMConfig.refine_horizon must be a positive int or None, got {self.refine_horizon!r}")
         _check_action_limit(self)
         for name in ("I_alm", "O_alm", "K", "C"):
             if not isinstance(getattr(self, name), int):
@@ -190,9 +199,18 @@ def tuned_config(env: str, horizon: int) -> GVPWMConfig:
       after 15 of 25): 100 Adam steps per MPC step instead of 625, about 20 s per episode instead of 100, with no
       loss of success (lambda_v 30: 6/20 with either budget).
     Wall, first 20 T=25 tasks: the paper's settings 17/20 in 142 s per episode; the paper's with 100 Adam steps
-    14/20; these settings 20/20 in 24 s. lambda_r stays the paper's per setting."""
+    14/20; these settings 20/20 in 24 s. lambda_r stays the paper's per setting.
+    Push-T also ranks the refinement's candidates over refine_horizon = 5 model steps, against the solve's own
+    latent plan z*_{t+5}, instead of by the terminal goal cost of a rollout over the whole remaining horizon: the
+    Push-T model's block error grows to ~18 units over 25 open-loop steps, and the best-looking of 500 long
+    rollouts is the one that exploits it. All 50 T=25 tasks: 39/50 in 14 s per episode, against 31/50 in 25 s
+    (first 20: h = 3: 13/20, 5: 19/20, 10: 14/20, whole horizon: 16/20). Wall's model holds up over the whole
+    horizon (50/50 at T = 25 and 50 with the whole-horizon ranking), so Wall keeps the paper's refinement."""
     config = paper_config(env, horizon)
-    return dataclasses.replace(config, alignment="mse", lambda_v=1000.0, I_alm=10, O_alm=10, gamma=2.8)
+    config = dataclasses.replace(config, alignment="mse", lambda_v=1000.0, I_alm=10, O_alm=10, gamma=2.8)
+    if env == "pusht":
+        config = dataclasses.replace(config, refine_horizon=5)
+    return config
 
 
 PRESETS = {"paper": paper_config, "tuned": tuned_config}

@@ -295,7 +295,7 @@ class GVPWMPlanner(Planner):
             executed = actions.clone()
             if cfg.refine:
                 t0 = time.perf_counter()
-                executed, refine_info = self._refine(sub, actions)
+                executed, refine_info = self._refine(sub, Z, actions)
                 info.update(refine_info, refine_time_s=time.perf_counter() - t0)
         if self.executed is None:
             self.executed = torch.zeros(self.horizon, A, device=self.device, dtype=self.dtype)
@@ -305,19 +305,26 @@ class GVPWMPlanner(Planner):
         return info
 
     @torch.no_grad()
-    def _refine(self, sub: Subproblem, actions: torch.Tensor) -> tuple[torch.Tensor, dict]:
+    def _refine(self, sub: Subproblem, Z: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, dict]:
         """Sampling refinement: C candidates, A* and C - 1 draws of N(A*, sigma^2 I) clipped to the bounds, rolled out
         open loop from the real history; the lowest cost wins (never worse than A* in the model): the terminal goal
-        cost, or with refine_cost="total" the whole cost C~ of the rollout."""
+        cost, or with refine_cost="total" the whole cost C~ of the rollout. With a refine_horizon h shorter than the
+        remaining horizon, only the first h actions are perturbed and rolled out, and the terminal target is the
+        solve's own latent plan z*_{t+h} instead of the goal."""
         cfg = self.config
-        noise = torch.randn((cfg.C - 1, *actions.shape), generator=self.generator, device=self.device, dtype=self.dtype)
-        candidates = torch.cat([actions[None], (actions + math.sqrt(cfg.sigma2) * noise).clamp(self.low, self.high)])
-        z = rollout(self.world_model, sub.z_hist, sub.a_hist, candidates)[..., : self.W]  # (C, n, W)
-        costs = goal_cost(z[:, -1], sub.z_goal)
+        n = actions.shape[0]
+        h = n if cfg.refine_horizon is None else min(cfg.refine_horizon, n)
+        head = actions[:h]
+        noise = torch.randn((cfg.C - 1, *head.shape), generator=self.generator, device=self.device, dtype=self.dtype)
+        heads = torch.cat([head[None], (head + math.sqrt(cfg.sigma2) * noise).clamp(self.low, self.high)])
+        z = rollout(self.world_model, sub.z_hist, sub.a_hist, heads)[..., : self.W]  # (C, h, W)
+        target = sub.z_goal if h == n else Z[h - 1, : self.W]
+        costs = goal_cost(z[:, -1], target)
         if cfg.refine_cost == "total":
-            costs = cfg.lambda_g * costs + cfg.lambda_r * candidates.pow(2).sum((1, 2))
+            costs = cfg.lambda_g * costs + cfg.lambda_r * heads.pow(2).sum((1, 2))
             if cfg.video_loss and cfg.lambda_v > 0 and z.shape[1] > 1:
-                costs += cfg.lambda_v * video_cost(z[:, :-1], sub.video_target, cfg.alignment)
+                costs += cfg.lambda_v * video_cost(z[:, :-1], sub.video_target[: h - 1], cfg.alignment)
         best = int(costs.argmin())
-        return candidates[best], {"refine_index": best, "refine_cost": float(costs[best]),
-                                  "refine_cost_astar": float(costs[0])}
+        refined = torch.cat([heads[best], actions[h:]])
+        return refined, {"refine_index": best, "refine_cost": float(costs[best]), "refine_cost_astar": float(costs[0]),
+                         "refine_horizon": h}
