@@ -49,6 +49,7 @@ def random_model(path: Path) -> Path:
 
 
 def run_graph(name: str, mode: str, overrides: str, checkpoint: Path, args, work: Path) -> dict:
+    """One launch of the graph on the task; the episode's numbers from its bag."""
     from gvpwm_ros.ros.analyze import analyze
     from gvpwm_ros.ros.launch import Launch, parse_config
 
@@ -57,7 +58,7 @@ def run_graph(name: str, mode: str, overrides: str, checkpoint: Path, args, work
                      "episodes": 1, "exit_when_done": True},
         "video_node": {"source": "oracle"},
         "planner_node": {"method": "gvpwm", "world_model": str(checkpoint), "planner_overrides": overrides,
-                         "torch_threads": args.threads},
+                         "preset": args.preset, "torch_threads": args.threads},
     }
     import yaml
 
@@ -84,7 +85,9 @@ def main() -> None:
     parser.add_argument("--random-model", action="store_true", help="the shipped architecture with random weights")
     parser.add_argument("--horizon", type=int, default=25)
     parser.add_argument("--task-index", type=int, default=0)
-    parser.add_argument("--overrides", default="{}", help="GVP-WM config overrides (JSON); default: the paper's")
+    parser.add_argument("--preset", default="paper", choices=("paper", "tuned"),
+                        help="GVP-WM preset the overrides of every run start from (planner_node's preset)")
+    parser.add_argument("--overrides", default="{}", help="GVP-WM config overrides (JSON) on the preset")
     parser.add_argument("--threads", type=int, default=1, help="planner_node torch_threads")
     parser.add_argument("--budget-overrides", default='{"I_alm": 5, "O_alm": 4, "C": 64}',
                         help="GVP-WM overrides of the extra real-time run whose solve should fit a 0.5 s model step")
@@ -103,7 +106,8 @@ def main() -> None:
     result = {
         "what": "gvpwm launch, Push-T, oracle video plan, GVP-WM; numbers from the recorded bag",
         "world_model": {"path": str(checkpoint), "kind": kind}, "horizon": args.horizon,
-        "task_index": args.task_index, "overrides": json.loads(args.overrides), "torch_threads": args.threads,
+        "task_index": args.task_index, "preset": args.preset, "overrides": json.loads(args.overrides),
+        "torch_threads": args.threads,
         "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(), "load_avg_before": os.getloadavg()},
         "work_dir": str(work), "modes": {},
     }
@@ -123,7 +127,8 @@ def main() -> None:
 
 def report(r: dict) -> str:
     lines = [f"# ROS loop timings ({r['world_model']['kind']}: {r['world_model']['path']})", "",
-             f"Push-T T={r['horizon']}, task {r['task_index']}, oracle plan, GVP-WM overrides {r['overrides']}, "
+             f"Push-T T={r['horizon']}, task {r['task_index']}, oracle plan, GVP-WM preset {r.get('preset', 'paper')}, "
+             f"overrides {r['overrides']}, "
              f"torch threads {r['torch_threads']}; load average before {r['machine']['load_avg_before'][0]:.1f} on "
              f"{r['machine']['cpu_count']} cores.", ""]
     lock = r["modes"].get("lockstep")
@@ -141,7 +146,8 @@ def report(r: dict) -> str:
         if not rt:
             continue
         age = rt["command_age_steps"]
-        lines += [f"## Real time ({name}: GVP-WM overrides {rt['overrides'] or 'none, the paper config'})", "",
+        preset = r.get("preset", "paper")
+        lines += [f"## Real time ({name}: GVP-WM preset {preset}, overrides {rt['overrides'] or 'none'})", "",
                   f"- real-time factor of the simulator {rt['real_time_factor']:.3f} (target >= 1); "
                   f"{rt['steps_executed']} model steps",
                   f"- solve p50 {rt['solve_s'].get('p50', 0):.2f} s, p95 {rt['solve_s'].get('p95', 0):.2f} s against a "

@@ -2,13 +2,14 @@
 
 import inspect
 import json
+import subprocess
 
 import pytest
 import torch
 
 from gvpwm_ros.eval.episode import run_episode
 from gvpwm_ros.eval.report import write_report
-from gvpwm_ros.eval.runner import EvalSpec, load_records, run_eval
+from gvpwm_ros.eval.runner import EvalSpec, code_version, load_records, run_eval
 from gvpwm_ros.planning.base import Planner
 from gvpwm_ros.planning.factory import make_planner
 from gvpwm_ros.world_model.config import WorldModelConfig
@@ -35,6 +36,7 @@ def test_two_task_end_to_end_eval_and_report(tmp_path, wm_path):
     for r in records:
         assert len(r["actions"]) == 125 and isinstance(r["success"], bool)
         assert r["plan_s"] > 0 and 0.0 <= r["coverage"] <= 1.0 and r["method"] == "gvpwm"
+        assert r["code"] == code_version()  # the code that made it
     # Resumable: a second run adds nothing.
     run_eval(spec, tmp_path, workers=1, progress=False)
     assert len(load_records(path)) == 2
@@ -54,6 +56,24 @@ def test_two_task_end_to_end_eval_and_report(tmp_path, wm_path):
     gvpwm = sorted((r.get("preset", "paper"), r["episodes"]) for r in rows if r["method"] == "gvpwm")
     assert gvpwm == [("paper", 2), ("tuned", 1)] and "GVP-WM tuned (oracle)" in text
     assert (tmp_path / "success_vs_horizon.png").exists()
+    # Every row names the commits its episodes were made with.
+    assert all(r["code_commits"] == ([code_version()["commit"][:10]] if code_version()["commit"] else [])
+               for r in rows)
+
+
+def test_code_version_names_the_commit_and_uncommitted_library_changes(tmp_path):
+    assert code_version(tmp_path) == {"commit": None, "dirty": None}  # not a git checkout
+    git = ["git", "-C", str(tmp_path), "-c", "user.name=t", "-c", "user.email=t@t"]
+    (tmp_path / "gvpwm_ros").mkdir()
+    (tmp_path / "gvpwm_ros" / "a.py").write_text("x = 1\n")
+    for args in (["init", "-q"], ["add", "."], ["commit", "-qm", "a"]):
+        subprocess.run(git + args, check=True)
+    head = subprocess.run(git + ["rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
+    assert code_version(tmp_path) == {"commit": head, "dirty": False}
+    (tmp_path / "notes.md").write_text("outside the library\n")  # untracked, outside gvpwm_ros/: still clean
+    assert code_version(tmp_path)["dirty"] is False
+    (tmp_path / "gvpwm_ros" / "a.py").write_text("x = 2\n")
+    assert code_version(tmp_path) == {"commit": head, "dirty": True}
 
 
 def test_in_process_episode_is_deterministic(wm_path):

@@ -45,6 +45,10 @@ def summarise(out_dir: Path = RESULTS_DIR) -> list[dict]:
             row["tag"] = tag
         if preset != "paper":
             row["preset"] = preset
+        stamps = [r.get("code") or {} for r in rs]  # gvpwm_ros.eval.runner.code_version, absent on older runs
+        row["code_commits"] = sorted({c["commit"][:10] for c in stamps if c.get("commit")})
+        if any(c.get("dirty") for c in stamps):
+            row["episodes_uncommitted_code"] = sum(bool(c.get("dirty")) for c in stamps)
         if env == "pusht":
             row["angle_error_deg_median"] = round(float(np.median([r["angle_error_deg"] for r in rs])), 2)
             row["coverage_mean"] = round(float(np.mean([r["coverage"] for r in rs])), 3)
@@ -131,6 +135,17 @@ def render_report(rows: list[dict]) -> str:
                  f"{r.get('angle_error_deg_median', float('nan')):.1f}", f"{r['plan_s_mean']:.1f}"] for r in variants]
         out += [_table(["env", "T", "method", "source", "severity", "tag", "episodes", "success",
                         "median position error", "median angle error (deg)", "plan s / episode"], body), ""]
+    stamped = [r for r in rows if r.get("code_commits")]
+    if stamped:
+        out += ["## Code versions", "",
+                "The commit each run's episodes were made with (runs from before records were stamped carry none; "
+                "results/eval/COMMANDS.md says which code made them). Episodes made with uncommitted changes in "
+                "gvpwm_ros/ are counted: such a run may not reproduce from its commit.", ""]
+        body = [[r["env"], str(r["horizon"]), _display(r["method"], _preset(r)), r["source"],
+                 str(r.get("severity", "")), r.get("tag", ""), str(r["episodes"]), ", ".join(r["code_commits"]),
+                 str(r.get("episodes_uncommitted_code", 0))] for r in stamped]
+        out += [_table(["env", "T", "method", "source", "severity", "tag", "episodes", "commits",
+                        "episodes with uncommitted code"], body), ""]
     return "\n".join(out)
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import subprocess
 from dataclasses import asdict, dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
@@ -113,6 +114,21 @@ def _run_one(task_id: str) -> dict:
     return record
 
 
+def code_version(root: Path = Path(__file__).resolve().parents[2]) -> dict:
+    """The library's git commit and whether gvpwm_ros/ had uncommitted changes, stamped on every record: a run made
+    with code that never landed is then visible as such (both None outside a git checkout)."""
+    def git(*args: str) -> str | None:
+        try:
+            out = subprocess.run(["git", "-C", str(root), *args], capture_output=True, text=True, timeout=10)
+        except (OSError, subprocess.TimeoutExpired):
+            return None
+        return out.stdout.strip() if out.returncode == 0 else None
+
+    commit = git("rev-parse", "HEAD")
+    status = git("status", "--porcelain", "--untracked-files=no", "--", "gvpwm_ros") if commit else None
+    return {"commit": commit, "dirty": None if status is None else bool(status)}
+
+
 def run_eval(spec: EvalSpec, out_dir: Path = RESULTS_DIR, workers: int = 2, progress: bool = True) -> Path:
     """Run (or resume) a setting; returns its JSONL path."""
     from gvpwm_ros.data.tasks import load_taskset
@@ -131,13 +147,14 @@ def run_eval(spec: EvalSpec, out_dir: Path = RESULTS_DIR, workers: int = 2, prog
     (path.with_suffix(".spec.json")).write_text(json.dumps(asdict(spec), indent=1))
     bar = tqdm(total=spec.n, initial=spec.n - len(todo), desc=spec.name, unit="ep", disable=not progress)
     wins = sum(json.loads(x)["success"] for x in path.read_text().splitlines() if x.strip()) if done else 0
+    code = code_version()
     with path.open("a") as f:
         if workers > 1 and len(todo) > 1:
             ctx = get_context("spawn")
             with ctx.Pool(workers, initializer=_init_worker, initargs=(asdict(spec),)) as pool:
                 for record in pool.imap_unordered(_run_one, todo):
                     wins += record["success"]
-                    f.write(json.dumps(record) + "\n")
+                    f.write(json.dumps({**record, "code": code}) + "\n")
                     f.flush()
                     bar.update(1)
                     bar.set_postfix(success=f"{wins}/{bar.n}")
@@ -146,7 +163,7 @@ def run_eval(spec: EvalSpec, out_dir: Path = RESULTS_DIR, workers: int = 2, prog
             for task_id in todo:
                 record = _run_one(task_id)
                 wins += record["success"]
-                f.write(json.dumps(record) + "\n")
+                f.write(json.dumps({**record, "code": code}) + "\n")
                 f.flush()
                 bar.update(1)
                 bar.set_postfix(success=f"{wins}/{bar.n}")

@@ -203,9 +203,10 @@ def tuned_config(env: str, horizon: int) -> GVPWMConfig:
     Push-T also ranks the refinement's candidates over refine_horizon = 5 model steps, against the solve's own
     latent plan z*_{t+5}, instead of by the terminal goal cost of a rollout over the whole remaining horizon: the
     Push-T model's block error grows to ~18 units over 25 open-loop steps, and the best-looking of 500 long
-    rollouts is the one that exploits it. All 50 T=25 tasks: 39/50 in 14 s per episode, against 31/50 in 25 s
-    (first 20: h = 3: 13/20, 5: 19/20, 10: 14/20, whole horizon: 16/20). Wall's model holds up over the whole
-    horizon (50/50 at T = 25 and 50 with the whole-horizon ranking), so Wall keeps the paper's refinement."""
+    rollouts is the one that exploits it. All 50 tasks: T=25 32/50 (34/50 with seed 1) in 10 s per episode,
+    against 31/50 in 25 s; T=50 27/50 in 25 s, against 17/50 in 75 s. A planner seed alone moves a 50-task
+    Push-T count by about 3, so at T=25 the gain is the time. Wall's model holds up over the whole horizon (50/50
+    at T = 25 and 50 with the whole-horizon ranking), so Wall keeps the paper's refinement."""
     config = paper_config(env, horizon)
     config = dataclasses.replace(config, alignment="mse", lambda_v=1000.0, I_alm=10, O_alm=10, gamma=2.8)
     if env == "pusht":
