@@ -1,5 +1,7 @@
 # Push-T T=25 in real time: physics at the env's 10 Hz control rate whatever the planner does; the latest command
-# is held, commands more than stale_steps model steps old are dropped. GVP-WM, paper settings, oracle plan.
+# is held, commands more than stale_steps model steps old are dropped. GVP-WM with the tuned preset, whose solve
+# fits the 0.5 s model step on these 2 cores (p50 0.40 s, p95 0.48 s: results/bench/ros_latency_tuned.md; the
+# paper's settings take ~4 s a solve here), oracle plan.
 nodes:
   sim_node:
     env: pusht
@@ -13,3 +15,4 @@ nodes:
     source: oracle
   planner_node:
     method: gvpwm
+    preset: tuned
