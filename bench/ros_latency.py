@@ -126,8 +126,9 @@ def main() -> None:
 
 
 def report(r: dict) -> str:
+    preset = r.get("preset", "paper")  # files written before --preset existed ran the paper's
     lines = [f"# ROS loop timings ({r['world_model']['kind']}: {r['world_model']['path']})", "",
-             f"Push-T T={r['horizon']}, task {r['task_index']}, oracle plan, GVP-WM preset {r.get('preset', 'paper')}, "
+             f"Push-T T={r['horizon']}, task {r['task_index']}, oracle plan, GVP-WM preset {preset}, "
              f"overrides {r['overrides']}, "
              f"torch threads {r['torch_threads']}; load average before {r['machine']['load_avg_before'][0]:.1f} on "
              f"{r['machine']['cpu_count']} cores.", ""]
@@ -146,7 +147,6 @@ def report(r: dict) -> str:
         if not rt:
             continue
         age = rt["command_age_steps"]
-        preset = r.get("preset", "paper")
         lines += [f"## Real time ({name}: GVP-WM preset {preset}, overrides {rt['overrides'] or 'none'})", "",
                   f"- real-time factor of the simulator {rt['real_time_factor']:.3f} (target >= 1); "
                   f"{rt['steps_executed']} model steps",

@@ -57,8 +57,8 @@ def test_two_task_end_to_end_eval_and_report(tmp_path, wm_path):
     assert gvpwm == [("paper", 2), ("tuned", 1)] and "GVP-WM tuned (oracle)" in text
     assert (tmp_path / "success_vs_horizon.png").exists()
     # Every row names the commits its episodes were made with.
-    assert all(r["code_commits"] == ([code_version()["commit"][:10]] if code_version()["commit"] else [])
-               for r in rows)
+    commit = code_version()["commit"]
+    assert all(r["code_commits"] == ([commit[:10]] if commit else []) for r in rows)
 
 
 def test_code_version_names_the_commit_and_uncommitted_library_changes(tmp_path):

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import os
 import subprocess
+from contextlib import ExitStack
 from dataclasses import asdict, dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
@@ -148,25 +149,20 @@ def run_eval(spec: EvalSpec, out_dir: Path = RESULTS_DIR, workers: int = 2, prog
     bar = tqdm(total=spec.n, initial=spec.n - len(todo), desc=spec.name, unit="ep", disable=not progress)
     wins = sum(json.loads(x)["success"] for x in path.read_text().splitlines() if x.strip()) if done else 0
     code = code_version()
-    with path.open("a") as f:
+    with path.open("a") as f, ExitStack() as stack:
         if workers > 1 and len(todo) > 1:
-            ctx = get_context("spawn")
-            with ctx.Pool(workers, initializer=_init_worker, initargs=(asdict(spec),)) as pool:
-                for record in pool.imap_unordered(_run_one, todo):
-                    wins += record["success"]
-                    f.write(json.dumps({**record, "code": code}) + "\n")
-                    f.flush()
-                    bar.update(1)
-                    bar.set_postfix(success=f"{wins}/{bar.n}")
+            pool = stack.enter_context(get_context("spawn").Pool(workers, initializer=_init_worker,
+                                                                 initargs=(asdict(spec),)))
+            records = pool.imap_unordered(_run_one, todo)
         else:
             _init_worker(asdict(spec))
-            for task_id in todo:
-                record = _run_one(task_id)
-                wins += record["success"]
-                f.write(json.dumps({**record, "code": code}) + "\n")
-                f.flush()
-                bar.update(1)
-                bar.set_postfix(success=f"{wins}/{bar.n}")
+            records = map(_run_one, todo)
+        for record in records:
+            wins += record["success"]
+            f.write(json.dumps({**record, "code": code}) + "\n")
+            f.flush()
+            bar.update(1)
+            bar.set_postfix(success=f"{wins}/{bar.n}")
     bar.close()
     return path
 
