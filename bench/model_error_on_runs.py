@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from gvpwm_ros.data.planner_rollouts import replay_episode
 from gvpwm_ros.data.tasks import Task, load_taskset
 from gvpwm_ros.world_model.evaluate import load_probe
 from gvpwm_ros.world_model.model import WorldModel, load_checkpoint
@@ -26,24 +27,12 @@ from gvpwm_ros.world_model.model import WorldModel, load_checkpoint
 CHECKPOINTS = Path(__file__).resolve().parents[1] / "gvpwm_ros" / "checkpoints"
 
 
-def replay(task: Task, actions: np.ndarray, resolution: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Frames, proprio and states of executing `actions` (env steps) from the task's start."""
-    env = task.make_env(resolution)
-    obs = env.observe()
-    pixels, proprio, states = [obs["pixels"]], [obs["proprio"]], [env.get_state()]
-    for a in actions:
-        obs, _, _, _, info = env.step(a)
-        pixels.append(obs["pixels"])
-        proprio.append(obs["proprio"])
-        states.append(info["state"])
-    return np.stack(pixels), np.stack(proprio), np.stack(states)
-
-
 @torch.no_grad()
 def block_errors(wm: WorldModel, probe, task: Task, actions: np.ndarray, n_steps: int) -> np.ndarray:
     """Probe block-position error (env units) of every n-step open-loop prediction from the true H-frame history."""
     k, H = wm.frameskip, wm.history
-    pixels, proprio, states = replay(task, actions, wm.cfg.resolution)
+    ep = replay_episode(task, actions, wm.cfg.resolution)
+    pixels, proprio, states = ep["obs"], ep["proprio"], ep["state"]
     idx = np.arange(0, len(pixels), k)
     z = wm.encode(torch.from_numpy(pixels[idx]), torch.from_numpy(proprio[idx]).float())
     a = wm.normalize_actions(torch.from_numpy(np.asarray(actions, np.float32).reshape(-1, k, 2)))

@@ -148,6 +148,21 @@ def test_tiny_training_run_end_to_end(tmp_path):
     with pytest.raises(ValueError, match="only predictor fields"):
         train(dataclasses.replace(again, out=str(tmp_path / "bad"), model={"keypoints": 8}))
 
+    # A second dataset mixed into every predictor batch (e.g. planner rollouts): its held-out episodes are logged.
+    collect(CollectConfig(env="pusht", split="test", episodes=10, steps=80, workers=1, resolution=32, shard_size=10),
+            tmp_path / "extra", progress=False)
+    mixed = dataclasses.replace(again, out=str(tmp_path / "mixed"), extra_data=str(tmp_path / "extra"),
+                                extra_fraction=0.5)
+    train(mixed)
+    logs = [json.loads(x) for x in (tmp_path / "mixed" / "log.jsonl").read_text().splitlines()]
+    assert all(np.isfinite(r["val_extra"]) for r in logs if r["stage"] == "predictor")
+    collect(CollectConfig(env="pusht", split="test", episodes=1, steps=80, workers=1, resolution=64),
+            tmp_path / "extra64", progress=False)
+    with pytest.raises(ValueError, match="64 px"):
+        train(dataclasses.replace(mixed, out=str(tmp_path / "bad64"), extra_data=str(tmp_path / "extra64")))
+    with pytest.raises(ValueError, match="extra_fraction"):
+        dataclasses.replace(mixed, extra_fraction=1.0)
+
 
 def test_pose_targets_are_bounded_and_a_linear_head_reads_rigid_keypoints_exactly():
     """Why the head is linear: keypoints fixed on a rigid body give its position and cos/sin angle linearly."""

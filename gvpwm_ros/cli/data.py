@@ -1,4 +1,4 @@
-"""`gvpwm data collect|tasks|info`: datasets for the world model and the fixed evaluation task sets."""
+"""`gvpwm data collect|collect-planner|tasks|info`: datasets for the world model and the fixed evaluation task sets."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-HELP = "collect datasets (collect), make the fixed evaluation task sets (tasks), describe a dataset (info)"
+HELP = "collect datasets (collect, collect-planner), make the fixed evaluation task sets (tasks), describe a dataset (info)"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -22,6 +22,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     c.add_argument("--resolution", type=int, default=64, help="observation side in pixels (default 64)")
     c.add_argument("--shard-size", type=int, default=50, help="episodes per shard file (default 50)")
     c.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+
+    p = sub.add_parser("collect-planner", help="roll a planner out on training tasks into a dataset (on-policy data "
+                       "for the world model: gvpwm train --extra-data)")
+    p.add_argument("--env", choices=("pusht", "wall"), required=True)
+    p.add_argument("--episodes", type=int, required=True, help="number of planner episodes")
+    p.add_argument("--out", type=Path, required=True, help="dataset folder (resumable: finished shards are kept)")
+    p.add_argument("--horizon", type=int, default=25, help="T of the training tasks, model steps (default 25)")
+    p.add_argument("--method", choices=("gvpwm", "mpc_cem", "mpc_gd", "unipi"), default="gvpwm")
+    p.add_argument("--preset", choices=("paper", "tuned"), default="tuned", help="GVP-WM preset (default tuned)")
+    p.add_argument("--source", default="oracle", help="video source of each task (default oracle)")
+    p.add_argument("--world-model", default="", help="checkpoint the planner uses (default: shipped)")
+    p.add_argument("--shard-size", type=int, default=10, help="episodes per shard file (default 10)")
+    p.add_argument("--workers", type=int, default=2, help="processes (default 2)")
 
     t = sub.add_parser("tasks", help="make a fixed task set of held-out expert segments")
     t.add_argument("--env", choices=("pusht", "wall"), required=True)
@@ -43,6 +56,15 @@ def main(args: argparse.Namespace) -> int:
                             expert_fraction=args.expert_fraction, resolution=args.resolution,
                             shard_size=args.shard_size, workers=args.workers)
         meta = collect(cfg, args.out)
+        _print_summary(meta)
+        return 0
+    if args.action == "collect-planner":
+        from gvpwm_ros.data.planner_rollouts import PlannerCollectConfig, collect_planner
+
+        cfg = PlannerCollectConfig(env=args.env, horizon=args.horizon, episodes=args.episodes, method=args.method,
+                                   preset=args.preset, source=args.source, world_model=args.world_model,
+                                   shard_size=args.shard_size, workers=args.workers)
+        meta = collect_planner(cfg, args.out)
         _print_summary(meta)
         return 0
     if args.action == "tasks":

@@ -22,6 +22,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="reuse this checkpoint's frozen encoder: skip stage 1, train a fresh predictor")
     parser.add_argument("--window-stride", type=int, default=1,
                         help="predictor windows start every N env steps (frameskip: 5x less encoding)")
+    parser.add_argument("--extra-data", default="",
+                        help="a second dataset mixed into every predictor batch, e.g. planner rollouts "
+                             "(gvpwm data collect-planner)")
+    parser.add_argument("--extra-fraction", type=float, default=0.25,
+                        help="share of each predictor batch drawn from --extra-data (default 0.25)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
     parser.add_argument("--model", default="{}", help='WorldModelConfig overrides as JSON, e.g. \'{"keypoints": 16}\'')
@@ -39,7 +44,8 @@ def main(args: argparse.Namespace) -> int:
     cfg = TrainConfig(env=args.env, data=args.data, val=args.val, out=args.out, seed=args.seed,
                       ae_minutes=args.ae_minutes, pose_weight=args.pose_weight, predictor_minutes=args.predictor_minutes, threads=args.threads,
                       bf16=not args.no_bf16, model=overrides, encoder_from=args.encoder_from,
-                      window_stride=args.window_stride)
+                      window_stride=args.window_stride, extra_data=args.extra_data,
+                      extra_fraction=args.extra_fraction)
     ckpt = train(cfg)
     for path in plot_run(args.out, args.val):
         print(f"wrote {path}")

@@ -116,7 +116,13 @@ def _write_shard(args: tuple) -> tuple[int, int]:
         return shard, 0
     eps = [rollout_episode(cfg.env, episode_seed(cfg.split, i), cfg.steps, cfg.expert_fraction, cfg.resolution)
            for i in indices]
-    lengths = np.array([len(e["obs"]) for e in eps], dtype=np.int64)
+    write_shard(path, eps)
+    return shard, sum(len(e["obs"]) - 1 for e in eps)
+
+
+def write_shard(path: Path, eps: list[dict]) -> None:
+    """Episodes (rollout_episode's dicts) into one shard file, atomically: a shard either exists whole or not at all,
+    which is what makes collection resumable."""
     tmp = path.with_suffix(".tmp.npz")
     np.savez(
         tmp,
@@ -124,27 +130,32 @@ def _write_shard(args: tuple) -> tuple[int, int]:
         proprio=np.concatenate([e["proprio"] for e in eps]),
         state=np.concatenate([e["state"] for e in eps]),
         action=np.concatenate([e["action"] for e in eps]),
-        lengths=lengths,
+        lengths=np.array([len(e["obs"]) for e in eps], dtype=np.int64),
         seeds=np.array([e["seed"] for e in eps], dtype=np.int64),
         kinds=np.array([e["kind"] for e in eps]),
         layouts=np.stack([e["layout"] for e in eps]),
     )
     os.replace(tmp, path)
-    return shard, int((lengths - 1).sum())
+
+
+def claim_folder(out: Path, settings: dict) -> None:
+    """Create `out` for a collection with `settings`, or check that the one already there used the same settings (an
+    interrupted run can only be resumed as it started)."""
+    out.mkdir(parents=True, exist_ok=True)
+    meta_path = out / "meta.json"
+    if meta_path.exists():
+        old = json.loads(meta_path.read_text())
+        if old.get("collect") != settings:
+            raise ValueError(f"{out} already holds a dataset made with other settings ({old.get('collect')}); "
+                             "choose another --out or delete it")
+    else:
+        meta_path.write_text(json.dumps({"format": FORMAT, "version": FORMAT_VERSION, "collect": settings}))
 
 
 def collect(cfg: CollectConfig, out: str | Path, progress: bool = True) -> dict:
     """Write `cfg.episodes` episodes to `out` (resumable: finished shards are kept), then its meta.json."""
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    meta_path = out / "meta.json"
-    if meta_path.exists():
-        old = json.loads(meta_path.read_text())
-        if old.get("collect") != asdict(cfg):
-            raise ValueError(f"{out} already holds a dataset made with other settings ({old.get('collect')}); "
-                             "choose another --out or delete it")
-    else:  # claim the folder first, so an interrupted run can only be resumed with the same settings
-        meta_path.write_text(json.dumps({"format": FORMAT, "version": FORMAT_VERSION, "collect": asdict(cfg)}))
+    claim_folder(out, asdict(cfg))
     jobs = []
     for shard, start in enumerate(range(0, cfg.episodes, cfg.shard_size)):
         jobs.append((str(out), asdict(cfg), shard, list(range(start, min(start + cfg.shard_size, cfg.episodes)))))
@@ -163,8 +174,8 @@ def collect(cfg: CollectConfig, out: str | Path, progress: bool = True) -> dict:
             bar.update(len(job[3]))
     bar.close()
     elapsed = time.time() - t0
-    meta = _summarise(out, cfg, elapsed, steps)
-    meta_path.write_text(json.dumps(meta, indent=1))
+    meta = summarise(out, cfg, len(jobs), elapsed, steps)
+    (out / "meta.json").write_text(json.dumps(meta, indent=1))
     return meta
 
 
@@ -172,13 +183,14 @@ def _single_thread() -> None:
     os.environ["OMP_NUM_THREADS"] = "1"
 
 
-def _summarise(out: Path, cfg: CollectConfig, elapsed: float, new_steps: int) -> dict:
-    """meta.json: settings, per-episode table and the statistics the world model normalises with."""
+def summarise(out: Path, cfg, n_shards: int, elapsed: float, new_steps: int) -> dict:
+    """meta.json: settings, per-episode table and the statistics the world model normalises with. `cfg` is the
+    collection's dataclass (CollectConfig, or planner_rollouts.PlannerCollectConfig): env, resolution, workers."""
     env = make(cfg.env, resolution=cfg.resolution)
     meta = {
         "format": FORMAT, "version": FORMAT_VERSION, "env": cfg.env,
         "env_config": asdict(env.config), "resolution": cfg.resolution, "collect": asdict(cfg),
-        "shards": [shard_name(i) for i in range((cfg.episodes + cfg.shard_size - 1) // cfg.shard_size)],
+        "shards": [shard_name(i) for i in range(n_shards)],
     }
     (out / "meta.json").write_text(json.dumps(meta))  # lets load_dataset read the shards
     data = load_dataset(out, with_stats=False, with_obs=False)  # 22 GB of frames for 4,500 Push-T episodes
@@ -192,7 +204,7 @@ def _summarise(out: Path, cfg: CollectConfig, elapsed: float, new_steps: int) ->
     }
     meta["episodes"] = {
         "count": int(len(data.seeds)), "frames": data.num_frames,
-        "kinds": {k: int((data.kinds == k).sum()) for k in EPISODE_KINDS[cfg.env]},
+        "kinds": {str(k): int((data.kinds == k).sum()) for k in np.unique(data.kinds)},
     }
     meta["size_bytes"] = int(sum(f.stat().st_size for f in out.glob("*.npz")))
     if new_steps:

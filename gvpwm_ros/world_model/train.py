@@ -71,9 +71,18 @@ class TrainConfig:
     is reused frozen: stage 1 is skipped and a fresh predictor trains, e.g. on more data. Only predictor fields
     (hidden, layers, dropout) may then be overridden in `model`."""
 
+    extra_data: str = ""
+    """Stage 2 only: a second training dataset mixed into every batch, typically a planner's own trajectories
+    (`gvpwm data collect-planner`, data/planner_rollouts.py says why). Its windows start every env step."""
+    extra_fraction: float = 0.25
+    """Share of each predictor batch drawn from `extra_data` (a small on-policy set would otherwise be ~3 % of
+    the windows and barely move the model)."""
+
     def __post_init__(self) -> None:
         if not isinstance(self.window_stride, int) or self.window_stride < 1:
             raise ValueError(f"window_stride must be a positive int, got {self.window_stride!r}")
+        if not 0.0 < self.extra_fraction < 1.0:
+            raise ValueError(f"extra_fraction must be in (0, 1), got {self.extra_fraction}")
 
 
 class Logger:
@@ -213,6 +222,8 @@ def train_predictor(model: WorldModel, train: Dataset, val: Dataset, cfg: TrainC
         return z_all[frames], model.normalize_actions(raw)
 
     zv, av = batch(val, z_val, val_starts)
+    extra = _extra_windows(model, cfg, n, k) if cfg.extra_data else None
+    n_extra = round(cfg.extra_fraction * cfg.predictor_batch) if extra else 0
     model.predictor.train()
     model.predictor.requires_grad_(True)
     opt = torch.optim.AdamW(model.predictor.parameters(), lr=cfg.predictor_lr, weight_decay=cfg.weight_decay)
@@ -222,7 +233,10 @@ def train_predictor(model: WorldModel, train: Dataset, val: Dataset, cfg: TrainC
     bar = tqdm(total=int(budget), desc="stage 2 predictor", unit="s")
     while spent < budget:
         t0 = time.time()
-        z, a = batch(train, z_train, starts[rng.integers(0, len(starts), cfg.predictor_batch)])
+        z, a = batch(train, z_train, starts[rng.integers(0, len(starts), cfg.predictor_batch - n_extra)])
+        if extra:
+            ze, ae = batch(extra["data"], extra["z"], extra["starts"][rng.integers(0, len(extra["starts"]), n_extra)])
+            z, a = torch.cat([z, ze]), torch.cat([a, ae])
         for g in opt.param_groups:
             g["lr"] = _cosine(step, spent / budget, cfg.predictor_lr)
         loss, _ = rollout_loss(model, z, a, cfg)
@@ -237,6 +251,8 @@ def train_predictor(model: WorldModel, train: Dataset, val: Dataset, cfg: TrainC
             model.predictor.eval()
             with torch.no_grad():
                 vloss, vm = rollout_loss(model, zv, av, cfg)
+                if extra:  # held-out extra episodes: the planner's distribution (logged, not used to select)
+                    vm["val_extra"] = float(rollout_loss(model, *batch(extra["data"], extra["z"], extra["val"]), cfg)[0])
             model.predictor.train()
             log(stage="predictor", step=step, seconds=round(spent, 1), loss=float(loss.detach()), val_loss=float(vloss),
                 lr=opt.param_groups[0]["lr"], **vm)
@@ -248,6 +264,25 @@ def train_predictor(model: WorldModel, train: Dataset, val: Dataset, cfg: TrainC
     bar.close()
     model.predictor.eval()
     add_proprio_readout(ckpt, z_train, log)
+
+
+def _extra_windows(model: WorldModel, cfg: TrainConfig, n: int, k: int) -> dict:
+    """cfg.extra_data's latents and window starts; every 10th episode is held out for the val_extra log."""
+    data = load_dataset(cfg.extra_data, with_obs=False)
+    if data.meta["env"] != cfg.env or data.meta["resolution"] != model.cfg.resolution:
+        raise ValueError(f"{cfg.extra_data} holds {data.meta['env']} data at {data.meta['resolution']} px, "
+                         f"not {cfg.env} at {model.cfg.resolution} px")
+    starts = data.window_starts(n, k)
+    if len(starts) == 0:
+        raise ValueError(f"{cfg.extra_data}: no episode is long enough for a {n}-frame window at frame skip {k}")
+    held_out = data.episode_of(starts) % 10 == 9
+    if held_out.all() or not held_out.any():  # too few episodes to hold any out: validate on all of them
+        held_out[:] = False
+        val = starts
+    else:
+        val = starts[held_out]
+    return {"data": data, "z": torch.from_numpy(latent_table(model, data, "encode extra", bf16=cfg.bf16)),
+            "starts": starts[~held_out], "val": val}
 
 
 def add_proprio_readout(ckpt: Path, z_table: torch.Tensor, log: Logger, max_rows: int = 200_000) -> None:
