@@ -152,7 +152,7 @@ def test_tiny_training_run_end_to_end(tmp_path):
     collect(CollectConfig(env="pusht", split="test", episodes=10, steps=80, workers=1, resolution=32, shard_size=10),
             tmp_path / "extra", progress=False)
     mixed = dataclasses.replace(again, out=str(tmp_path / "mixed"), extra_data=str(tmp_path / "extra"),
-                                extra_fraction=0.5)
+                                extra_fraction=0.5, pose_loss_weight=2.0)
     train(mixed)
     logs = [json.loads(x) for x in (tmp_path / "mixed" / "log.jsonl").read_text().splitlines()]
     assert all(np.isfinite(r["val_extra"]) for r in logs if r["stage"] == "predictor")
@@ -272,3 +272,30 @@ def test_learning_rate_follows_the_wall_clock_budget():
     assert _cosine(49, 0.5, 1e-3) == pytest.approx(5e-4)  # still warming up: the budget does not matter yet
     # However many steps fit, the rate reaches 0 only when the budget is spent.
     assert _cosine(10**6, 0.9, 1e-3) > 0 and _cosine(200, 1.0, 1e-3) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_pose_map_is_a_least_squares_fit_and_weighs_the_rollout_loss():
+    from gvpwm_ros.world_model.train import TrainConfig, pose_map_from_latents, rollout_loss
+
+    g = torch.Generator().manual_seed(0)
+    z = torch.rand(200, 8, generator=g)
+    true = torch.randn(8, 3, generator=g)
+    m = pose_map_from_latents(z, z @ true + 0.5)  # the bias is absorbed, the map recovered
+    torch.testing.assert_close(m, true, atol=1e-4, rtol=1e-4)
+
+    model = WorldModel(WorldModelConfig(keypoints=4, hidden=16, layers=1))
+    cfg = TrainConfig(rollout=2, rollout_discount=1.0, proprio_loss_weight=0.0, pose_loss_weight=3.0)
+    zs = torch.rand(5, 5, model.cfg.latent_dim, generator=g)
+    a = torch.rand(5, 4, model.cfg.action_dim, generator=g)
+    pose_map = torch.randn(model.visual_dim, 2, generator=g)
+    plain, _ = rollout_loss(model, zs, a, cfg)
+    weighted, info = rollout_loss(model, zs, a, cfg, pose_map)
+    with torch.no_grad():
+        pred = model.rollout(zs[:, :3], a[:, :2], a[:, 2:])[..., : model.visual_dim]
+        diff = pred - zs[:, 3:, : model.visual_dim]
+        expected = (diff ** 2).mean() + 3.0 * ((diff @ pose_map) ** 2).mean()
+    torch.testing.assert_close(plain, (diff ** 2).mean())
+    torch.testing.assert_close(weighted, expected)
+    assert len(info["mse_per_step"]) == 2
+    with pytest.raises(ValueError, match="pose_loss_weight"):
+        TrainConfig(pose_loss_weight=-1.0)

@@ -27,6 +27,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "(gvpwm data collect-planner)")
     parser.add_argument("--extra-fraction", type=float, default=0.25,
                         help="share of each predictor batch drawn from --extra-data (default 0.25)")
+    parser.add_argument("--pose-loss-weight", type=float, default=0.0,
+                        help="predictor loss weight on the pose a linear map reads off the predicted latent "
+                             "(block position and angle; default 0: plain latent MSE)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
     parser.add_argument("--model", default="{}", help='WorldModelConfig overrides as JSON, e.g. \'{"keypoints": 16}\'')
@@ -45,7 +48,7 @@ def main(args: argparse.Namespace) -> int:
                       ae_minutes=args.ae_minutes, pose_weight=args.pose_weight, predictor_minutes=args.predictor_minutes, threads=args.threads,
                       bf16=not args.no_bf16, model=overrides, encoder_from=args.encoder_from,
                       window_stride=args.window_stride, extra_data=args.extra_data,
-                      extra_fraction=args.extra_fraction)
+                      extra_fraction=args.extra_fraction, pose_loss_weight=args.pose_loss_weight)
     ckpt = train(cfg)
     for path in plot_run(args.out, args.val):
         print(f"wrote {path}")

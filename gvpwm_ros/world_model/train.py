@@ -55,6 +55,9 @@ class TrainConfig:
     """Predictor training windows start every `window_stride` env steps of an episode. Windows one step apart are
     near duplicates; with window_stride = frameskip only every frameskip-th frame is ever encoded, which makes a
     dataset 5x larger as cheap to encode (encoding runs at ~1,000 frames/s here)."""
+    pose_loss_weight: float = 0.0
+    """Stage 2: weight of a loss on the pose a linear map reads off the predicted visual latent (pose_map_from_latents,
+    fitted once on the training latents and states). 0 is the plain latent MSE of the shipped models."""
     rollout_discount: float = 0.95
     """Weight of rollout step k is discount^k."""
     proprio_loss_weight: float = 0.2
@@ -81,6 +84,8 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.window_stride, int) or self.window_stride < 1:
             raise ValueError(f"window_stride must be a positive int, got {self.window_stride!r}")
+        if not self.pose_loss_weight >= 0.0:
+            raise ValueError(f"pose_loss_weight must be >= 0, got {self.pose_loss_weight}")
         if not 0.0 < self.extra_fraction < 1.0:
             raise ValueError(f"extra_fraction must be in (0, 1), got {self.extra_fraction}")
 
@@ -186,8 +191,10 @@ def latent_table(model: WorldModel, data: Dataset, desc: str, bf16: bool = False
     return np.concatenate([visual, proprio], axis=1)
 
 
-def rollout_loss(model: WorldModel, z: torch.Tensor, a: torch.Tensor, cfg: TrainConfig) -> tuple[torch.Tensor, dict]:
-    """Teacher-forced H-frame history, then `rollout` autoregressive predictions, discounted MSE per step."""
+def rollout_loss(model: WorldModel, z: torch.Tensor, a: torch.Tensor, cfg: TrainConfig,
+                 pose_map: torch.Tensor | None = None) -> tuple[torch.Tensor, dict]:
+    """Teacher-forced H-frame history, then `rollout` autoregressive predictions, discounted MSE per step; with a
+    pose map (pose_map_from_latents), plus cfg.pose_loss_weight times the error it reads off the visual latent."""
     h = model.history
     pred = model.rollout(z[:, :h], a[:, : h - 1], a[:, h - 1:])  # (B, R, D)
     target = z[:, h:]
@@ -195,10 +202,22 @@ def rollout_loss(model: WorldModel, z: torch.Tensor, a: torch.Tensor, cfg: Train
     err_v = ((pred[..., :v] - target[..., :v]) ** 2).mean(-1)  # (B, R)
     err_p = ((pred[..., v:] - target[..., v:]) ** 2).mean(-1)
     w = cfg.rollout_discount ** torch.arange(pred.shape[1], dtype=pred.dtype)
-    per_step = (err_v + cfg.proprio_loss_weight * err_p).mean(0)
-    loss = (per_step * w).sum() / w.sum()
-    err_v = err_v.detach()
-    return loss, {"mse_1": float(err_v[:, 0].mean()), "mse_5": float(err_v[:, min(4, pred.shape[1] - 1)].mean())}
+    per_step = err_v + cfg.proprio_loss_weight * err_p
+    if pose_map is not None:
+        per_step = per_step + cfg.pose_loss_weight * (((pred[..., :v] - target[..., :v]) @ pose_map) ** 2).mean(-1)
+    loss = (per_step.mean(0) * w).sum() / w.sum()
+    err_v = err_v.detach().mean(0)
+    return loss, {"mse_1": float(err_v[0]), "mse_5": float(err_v[min(4, len(err_v) - 1)]),
+                  "mse_per_step": err_v.tolist()}
+
+
+def pose_map_from_latents(z_visual: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
+    """(V, P) least-squares linear map from visual latents to pose targets (pose_head.pose_targets), with a bias that
+    drops out of differences. Errors of a prediction seen through it are errors of the pose it shows: the block's
+    position and angle, which a plain latent MSE weighs no more than the agent's keypoints that move far more."""
+    x = torch.cat([z_visual.double(), torch.ones(len(z_visual), 1, dtype=torch.float64)], dim=1)
+    sol = torch.linalg.lstsq(x, targets.double()).solution
+    return sol[:-1].float()
 
 
 def train_predictor(model: WorldModel, train: Dataset, val: Dataset, cfg: TrainConfig, log: Logger, ckpt: Path,
@@ -223,6 +242,11 @@ def train_predictor(model: WorldModel, train: Dataset, val: Dataset, cfg: TrainC
 
     zv, av = batch(val, z_val, val_starts)
     extra = _extra_windows(model, cfg, n, k) if cfg.extra_data else None
+    pose_map = None
+    if cfg.pose_loss_weight > 0:  # fitted on the training frames the windows read (the state: training only)
+        rows = used[:: max(1, len(used) // 200_000)]
+        pose_map = pose_map_from_latents(z_train[rows, : model.visual_dim],
+                                         torch.from_numpy(frame_pose_targets(train, rows)))
     n_extra = round(cfg.extra_fraction * cfg.predictor_batch) if extra else 0
     model.predictor.train()
     model.predictor.requires_grad_(True)
@@ -239,7 +263,7 @@ def train_predictor(model: WorldModel, train: Dataset, val: Dataset, cfg: TrainC
             z, a = torch.cat([z, ze]), torch.cat([a, ae])
         for g in opt.param_groups:
             g["lr"] = _cosine(step, spent / budget, cfg.predictor_lr)
-        loss, _ = rollout_loss(model, z, a, cfg)
+        loss, _ = rollout_loss(model, z, a, cfg, pose_map)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.predictor.parameters(), 1.0)
@@ -250,9 +274,11 @@ def train_predictor(model: WorldModel, train: Dataset, val: Dataset, cfg: TrainC
         if step % 500 == 0 or spent >= budget:
             model.predictor.eval()
             with torch.no_grad():
-                vloss, vm = rollout_loss(model, zv, av, cfg)
+                vloss, vm = rollout_loss(model, zv, av, cfg, pose_map)
+                vm.pop("mse_per_step")
                 if extra:  # held-out extra episodes: the planner's distribution (logged, not used to select)
-                    vm["val_extra"] = float(rollout_loss(model, *batch(extra["data"], extra["z"], extra["val"]), cfg)[0])
+                    vm["val_extra"] = float(rollout_loss(model, *batch(extra["data"], extra["z"], extra["val"]), cfg,
+                                                         pose_map)[0])
             model.predictor.train()
             log(stage="predictor", step=step, seconds=round(spent, 1), loss=float(loss.detach()), val_loss=float(vloss),
                 lr=opt.param_groups[0]["lr"], **vm)
