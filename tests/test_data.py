@@ -163,3 +163,23 @@ def test_explorer_is_deterministic():
     b = PushTExplorer(np.random.default_rng(0))
     s = np.array([100.0, 100.0, 250.0, 250.0, 0.0, 0.0, 0.0])
     assert all(np.array_equal(a.act(s), b.act(s)) for _ in range(30))
+
+
+def test_concat_datasets_keeps_episodes_in_order(pusht_data, tmp_path):
+    from gvpwm_ros.data.dataset import concat_datasets
+
+    other = tmp_path / "other"
+    collect(CollectConfig(env="pusht", split="val", episodes=2, steps=40, workers=1), other, progress=False)
+    a, b = load_dataset(pusht_data), load_dataset(other)
+    both = concat_datasets([load_dataset(pusht_data, with_obs=False), load_dataset(other, with_obs=False)])
+    assert both.obs is None and both.num_frames == a.num_frames + b.num_frames
+    assert np.array_equal(np.concatenate(list(both.iter_obs())), np.concatenate([a.obs, b.obs]))
+    assert list(both.episode_length) == list(a.episode_length) + list(b.episode_length)
+    assert both.episode_start[len(a.seeds)] == a.num_frames and list(both.seeds[-2:]) == list(b.seeds)
+    assert len(both.window_starts(4, 5)) == len(a.window_starts(4, 5)) + len(b.window_starts(4, 5))
+    in_memory = concat_datasets([a, b])
+    assert np.array_equal(in_memory.obs[a.num_frames:], b.obs) and in_memory.action.shape[0] == both.num_frames
+    wall = tmp_path / "wall"
+    collect(CollectConfig(env="wall", episodes=1, steps=20, workers=1), wall, progress=False)
+    with pytest.raises(ValueError, match="cannot concatenate"):
+        concat_datasets([a, load_dataset(wall)])

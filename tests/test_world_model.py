@@ -162,6 +162,7 @@ def test_tiny_training_run_end_to_end(tmp_path):
         train(dataclasses.replace(mixed, out=str(tmp_path / "bad64"), extra_data=str(tmp_path / "extra64")))
     with pytest.raises(ValueError, match="extra_fraction"):
         dataclasses.replace(mixed, extra_fraction=1.0)
+    assert mixed.extra_data == [str(tmp_path / "extra")]  # one folder as a string, or a list (one per round)
 
 
 def test_pose_targets_are_bounded_and_a_linear_head_reads_rigid_keypoints_exactly():

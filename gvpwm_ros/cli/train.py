@@ -22,9 +22,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="reuse this checkpoint's frozen encoder: skip stage 1, train a fresh predictor")
     parser.add_argument("--window-stride", type=int, default=1,
                         help="predictor windows start every N env steps (frameskip: 5x less encoding)")
-    parser.add_argument("--extra-data", default="",
-                        help="a second dataset mixed into every predictor batch, e.g. planner rollouts "
-                             "(gvpwm data collect-planner)")
+    parser.add_argument("--extra-data", nargs="+", default=[], metavar="DIR",
+                        help="further datasets mixed into every predictor batch, e.g. planner rollouts "
+                             "(gvpwm data collect-planner), one folder per round")
     parser.add_argument("--extra-fraction", type=float, default=0.25,
                         help="share of each predictor batch drawn from --extra-data (default 0.25)")
     parser.add_argument("--pose-loss-weight", type=float, default=0.0,

@@ -54,6 +54,8 @@ class Dataset:
     layouts: np.ndarray
     path: Path | None = None
     """The folder it was loaded from (None for a selection, which holds its frames in memory)."""
+    parts: tuple["Dataset", ...] = ()
+    """The datasets a concatenation (concat_datasets) is made of, whose frames iter_obs reads in turn."""
 
     @property
     def stats(self) -> dict:
@@ -79,6 +81,10 @@ class Dataset:
         (4,500 Push-T episodes are 22 GB of frames) is encoded with."""
         if self.obs is not None:
             yield self.obs
+            return
+        if self.parts:
+            for part in self.parts:
+                yield from part.iter_obs()
             return
         for name in self.meta["shards"]:
             with np.load(self.path / name) as z:
@@ -128,3 +134,24 @@ def load_dataset(path: str | Path, with_stats: bool = True, with_obs: bool = Tru
     return Dataset(meta, cat.get("obs"), cat["proprio"], cat["state"], cat["action"],
                    np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64), lengths, cat["seeds"],
                    cat["kinds"], cat["layouts"], path)
+
+
+def concat_datasets(parts: list[Dataset]) -> Dataset:
+    """Datasets of one env and resolution as one, episodes in order (e.g. several rounds of planner rollouts). Frames
+    are concatenated only if every part holds them; otherwise iter_obs reads each part's shards in turn."""
+    if not parts:
+        raise ValueError("concat_datasets needs at least one dataset")
+    first = parts[0].meta
+    for d in parts[1:]:
+        if (d.meta["env"], d.meta["resolution"]) != (first["env"], first["resolution"]):
+            raise ValueError(f"cannot concatenate {d.meta['env']} data at {d.meta['resolution']} px with "
+                             f"{first['env']} data at {first['resolution']} px")
+    if len(parts) == 1:
+        return parts[0]
+    lengths = np.concatenate([d.episode_length for d in parts])
+    obs = np.concatenate([d.obs for d in parts]) if all(d.obs is not None for d in parts) else None
+    meta = {**first, "parts": [str(d.path) for d in parts]}
+    return Dataset(meta, obs, *(np.concatenate([getattr(d, k) for d in parts]) for k in ("proprio", "state", "action")),
+                   np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64), lengths,
+                   *(np.concatenate([getattr(d, k) for d in parts]) for k in ("seeds", "kinds", "layouts")),
+                   None, tuple(parts) if obs is None else ())

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from gvpwm_ros.data.dataset import Dataset, load_dataset
+from gvpwm_ros.data.dataset import Dataset, concat_datasets, load_dataset
 from gvpwm_ros.world_model.config import WorldModelConfig
 from gvpwm_ros.world_model.keypoints import reconstruction_loss, to_float_images
 from gvpwm_ros.world_model.model import WorldModel, fit_proprio_readout, load_checkpoint, save_checkpoint
@@ -74,9 +74,10 @@ class TrainConfig:
     is reused frozen: stage 1 is skipped and a fresh predictor trains, e.g. on more data. Only predictor fields
     (hidden, layers, dropout) may then be overridden in `model`."""
 
-    extra_data: str = ""
-    """Stage 2 only: a second training dataset mixed into every batch, typically a planner's own trajectories
-    (`gvpwm data collect-planner`, data/planner_rollouts.py says why). Its windows start every env step."""
+    extra_data: list[str] = field(default_factory=list)
+    """Stage 2 only: further training datasets, concatenated and mixed into every batch, typically a planner's own
+    trajectories (`gvpwm data collect-planner`, data/planner_rollouts.py says why; one folder per DAgger round).
+    Their windows start every env step. A single folder may be given as a string."""
     extra_fraction: float = 0.25
     """Share of each predictor batch drawn from `extra_data` (a small on-policy set would otherwise be ~3 % of
     the windows and barely move the model)."""
@@ -84,6 +85,8 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.window_stride, int) or self.window_stride < 1:
             raise ValueError(f"window_stride must be a positive int, got {self.window_stride!r}")
+        if isinstance(self.extra_data, str):
+            self.extra_data = [self.extra_data] if self.extra_data else []
         if not self.pose_loss_weight >= 0.0:
             raise ValueError(f"pose_loss_weight must be >= 0, got {self.pose_loss_weight}")
         if not 0.0 < self.extra_fraction < 1.0:
@@ -294,7 +297,7 @@ def train_predictor(model: WorldModel, train: Dataset, val: Dataset, cfg: TrainC
 
 def _extra_windows(model: WorldModel, cfg: TrainConfig, n: int, k: int) -> dict:
     """cfg.extra_data's latents and window starts; every 10th episode is held out for the val_extra log."""
-    data = load_dataset(cfg.extra_data, with_obs=False)
+    data = concat_datasets([load_dataset(p, with_obs=False) for p in cfg.extra_data])
     if data.meta["env"] != cfg.env or data.meta["resolution"] != model.cfg.resolution:
         raise ValueError(f"{cfg.extra_data} holds {data.meta['env']} data at {data.meta['resolution']} px, "
                          f"not {cfg.env} at {model.cfg.resolution} px")
