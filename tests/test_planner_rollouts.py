@@ -20,6 +20,8 @@ def test_training_tasks_are_deterministic_and_never_evaluation_tasks():
     assert all(t.seed >= PLANNER_SEED_BASE + 5000 for t in a)
     assert PLANNER_SEED_BASE > TASK_SEED_BASE + 1000 * 80 + 50 * 50 and PLANNER_SEED_BASE > max(SPLIT_SEED_BASE.values())
     assert np.array_equal(a[0].actions, b[0].actions)
+    later = training_tasks(PlannerCollectConfig(episodes=2, horizon=5, first_task=1))  # a later round's new tasks
+    assert [t.seed for t in later] == [t.seed for t in a[1:]]
 
 
 def test_replay_keeps_every_env_step_and_reaches_the_replayed_state():
@@ -61,6 +63,8 @@ def test_bad_planner_collect_settings_are_rejected():
         PlannerCollectConfig(method="random")
     with pytest.raises(ValueError, match="horizon"):
         PlannerCollectConfig(horizon=2)
+    with pytest.raises(ValueError, match="first_task"):
+        PlannerCollectConfig(first_task=-1)
 
 
 def test_cli_collect_planner(tmp_path, capsys):

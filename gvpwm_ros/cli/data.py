@@ -28,6 +28,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--env", choices=("pusht", "wall"), required=True)
     p.add_argument("--episodes", type=int, required=True, help="number of planner episodes")
     p.add_argument("--out", type=Path, required=True, help="dataset folder (resumable: finished shards are kept)")
+    p.add_argument("--first-task", type=int, default=0,
+                   help="index of the first training task (a later round: the episodes of the rounds before)")
     p.add_argument("--horizon", type=int, default=25, help="T of the training tasks, model steps (default 25)")
     p.add_argument("--method", choices=("gvpwm", "mpc_cem", "mpc_gd", "unipi"), default="gvpwm")
     p.add_argument("--preset", choices=("paper", "tuned"), default="tuned", help="GVP-WM preset (default tuned)")
@@ -61,7 +63,8 @@ def main(args: argparse.Namespace) -> int:
     if args.action == "collect-planner":
         from gvpwm_ros.data.planner_rollouts import PlannerCollectConfig, collect_planner
 
-        cfg = PlannerCollectConfig(env=args.env, horizon=args.horizon, episodes=args.episodes, method=args.method,
+        cfg = PlannerCollectConfig(env=args.env, horizon=args.horizon, episodes=args.episodes,
+                                   first_task=args.first_task, method=args.method,
                                    preset=args.preset, source=args.source, world_model=args.world_model,
                                    shard_size=args.shard_size, workers=args.workers)
         meta = collect_planner(cfg, args.out)

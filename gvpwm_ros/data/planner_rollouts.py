@@ -43,6 +43,9 @@ class PlannerCollectConfig:
     """T of the training tasks, in model steps (an episode has T * frameskip + 1 frames)."""
     episodes: int = 200
     """Number of planner episodes."""
+    first_task: int = 0
+    """Index of the first training task: a later DAgger round can start from new tasks (e.g. first_task = the
+    episodes of the rounds before) instead of replanning the same ones."""
     method: str = "gvpwm"
     """Which planner drives (gvpwm, mpc_cem, mpc_gd, unipi)."""
     preset: str = "tuned"
@@ -63,6 +66,8 @@ class PlannerCollectConfig:
             raise ValueError(f"unknown env {self.env!r}: expected pusht or wall")
         if not 0 < self.episodes <= 100_000:
             raise ValueError(f"episodes must be in [1, 100000], got {self.episodes}")
+        if self.first_task < 0:
+            raise ValueError(f"first_task must be >= 0, got {self.first_task}")
         if self.horizon < 4:
             raise ValueError(f"horizon must be at least 4 model steps, got {self.horizon}")
         if self.method not in ("gvpwm", "mpc_cem", "mpc_gd", "unipi"):
@@ -72,15 +77,16 @@ class PlannerCollectConfig:
 
 
 def training_tasks(cfg: PlannerCollectConfig) -> list[Task]:
-    """The first cfg.episodes suitable expert segments from PLANNER_SEED_BASE + 1000 T on (deterministic)."""
+    """Suitable expert segments first_task .. first_task + episodes - 1, counted from PLANNER_SEED_BASE + 1000 T on
+    (deterministic)."""
     tasks: list[Task] = []
     seed = PLANNER_SEED_BASE + 1000 * cfg.horizon
-    while len(tasks) < cfg.episodes:
+    while len(tasks) < cfg.first_task + cfg.episodes:
         task = expert_segment(cfg.env, cfg.horizon, cfg.frameskip, seed)
         seed += 1
         if task is not None:
             tasks.append(task)
-    return tasks
+    return tasks[cfg.first_task:]
 
 
 def replay_episode(task: Task, actions: np.ndarray, resolution: int) -> dict:
