@@ -68,7 +68,7 @@ def main() -> None:
     parser.add_argument("--max-windows", type=int, default=4096)
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
-    torch.set_num_threads(2)
+    torch.set_num_threads(1)
     data = load_dataset(args.data, with_obs=False)
     model, _ = load_checkpoint(args.checkpoint[0])
     starts = data.window_starts(model.history + args.rollout, model.frameskip)

@@ -3,6 +3,9 @@
 
     .venv/bin/python scripts/ship_checkpoint.py --env pusht --run runs/pusht_v1 --eval results/wm/pusht_wm_eval.json \
         --probe results/wm/pusht_probe.pt --command "gvpwm data collect ..." --command "gvpwm train ..."
+
+A variant beside the default (`--name pusht_wm_dagger1`) is planned with via `--world-model` and keeps the default's
+probe when it shares its encoder (`gvpwm train --encoder-from`): pass `--bench` figures instead of a wm-eval.
 """
 
 from __future__ import annotations
@@ -24,19 +27,26 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--env", required=True, choices=("pusht", "wall"))
     p.add_argument("--run", required=True, type=Path, help="training run folder (model.pt, log.jsonl)")
-    p.add_argument("--eval", required=True, type=Path, help="wm-eval JSON of this checkpoint")
-    p.add_argument("--probe", required=True, type=Path, help="probe saved by wm-eval --save-probe")
+    p.add_argument("--name", default="", help="file stem (default <env>_wm, the default checkpoint)")
+    p.add_argument("--eval", type=Path, help="wm-eval JSON of this checkpoint (required for the default)")
+    p.add_argument("--probe", type=Path, help="probe saved by wm-eval --save-probe (required for the default)")
+    p.add_argument("--bench", type=Path, action="append", default=[],
+                   help="benchmark JSON(s) to keep in the manifest (e.g. bench/predictor_loss.py output)")
     p.add_argument("--command", action="append", default=[], help="a command that made it (repeat, in order)")
     args = p.parse_args()
 
+    name = args.name or f"{args.env}_wm"
+    if name == f"{args.env}_wm" and not (args.eval and args.probe):
+        raise SystemExit("the default checkpoint needs --eval and --probe (a wm-eval of it)")
     out = ROOT / "gvpwm_ros" / "checkpoints"
     out.mkdir(parents=True, exist_ok=True)
-    ckpt = out / f"{args.env}_wm.pt"
+    ckpt = out / f"{name}.pt"
     src = args.run / "model.pt"
     if src.stat().st_size > MAX_BYTES:
         raise SystemExit(f"{src} is {src.stat().st_size / 1e6:.1f} MB, over the 20 MB limit for shipped checkpoints")
     shutil.copyfile(src, ckpt)
-    shutil.copyfile(args.probe, out / f"{args.env}_probe.pt")
+    if args.probe:
+        shutil.copyfile(args.probe, out / f"{name.replace('_wm', '_probe')}.pt")
     payload = torch.load(ckpt, weights_only=True)
     train = payload["meta"].get("train", {})
     datasets = {}
@@ -44,13 +54,18 @@ def main() -> None:
         meta = json.loads((Path(train["config"][key]) / "meta.json").read_text())
         datasets[key] = {"path": train["config"][key], "split": meta["collect"]["split"],
                          "episodes": meta["episodes"], "collect": meta["collect"]}
+    extra = train["config"].get("extra_data") or []
+    for i, folder in enumerate([extra] if isinstance(extra, str) else extra):  # a string before several were allowed
+        meta = json.loads((Path(folder) / "meta.json").read_text())
+        datasets[f"extra_{i}"] = {"path": folder, "episodes": meta["episodes"], "collect": meta["collect"],
+                                  "fraction_of_each_batch": train["config"]["extra_fraction"]}
     encoder_train = train
     if train.get("encoder_from"):  # stage 1 ran in another run: its figures come from that checkpoint
         encoder_train = torch.load(train["encoder_from"], weights_only=True)["meta"].get("train", {})
-    result = json.loads(args.eval.read_text())
     manifest = {
         "checkpoint": ckpt.name, "sha256": hashlib.sha256(ckpt.read_bytes()).hexdigest(),
-        "size_bytes": ckpt.stat().st_size, "probe": f"{args.env}_probe.pt",
+        "size_bytes": ckpt.stat().st_size,
+        "probe": f"{name.replace('_wm', '_probe')}.pt" if args.probe else f"{args.env}_probe.pt",
         "config": payload["config"],
         "commands": args.command,
         "data": datasets,
@@ -60,11 +75,17 @@ def main() -> None:
                      "ae_seconds": round(encoder_train.get("ae_seconds", 0), 1), "ae_steps": encoder_train.get("ae_step"),
                      "predictor_seconds": round(train.get("predictor_seconds", 0), 1),
                      "predictor_step_of_best_val": train.get("predictor_step"), "best_val": train.get("best_val"),
+                     "train_config": train.get("config"),
                      "machine": f"{platform.machine()}, 2 CPU cores, no GPU", "torch": torch.__version__},
-        "wm_eval": {k: result[k] for k in ("frozen_probe", "rollout", "windows", "heldout_frames", "eval_config")},
     }
-    (out / f"{args.env}_wm.json").write_text(json.dumps(manifest, indent=1))
-    print(f"shipped {ckpt} ({ckpt.stat().st_size / 1e6:.1f} MB) with {args.env}_wm.json and {args.env}_probe.pt")
+    if args.eval:
+        result = json.loads(args.eval.read_text())
+        manifest["wm_eval"] = {k: result[k] for k in ("frozen_probe", "rollout", "windows", "heldout_frames",
+                                                      "eval_config")}
+    for path in args.bench:
+        manifest.setdefault("bench", {})[path.name] = json.loads(path.read_text())
+    (out / f"{name}.json").write_text(json.dumps(manifest, indent=1))
+    print(f"shipped {ckpt} ({ckpt.stat().st_size / 1e6:.1f} MB) with {name}.json")
 
 
 if __name__ == "__main__":

@@ -1,5 +1,6 @@
 """The shipped world models, checked against freshly simulated frames and their manifests' figures."""
 
+import hashlib
 import json
 from pathlib import Path
 
@@ -19,11 +20,22 @@ def fresh_expert_frames(env: str, episodes: int = 4, steps: int = 150) -> list[d
     return [rollout_episode(env, FRESH_SEEDS + i, steps, expert_fraction=1.0, resolution=64) for i in range(episodes)]
 
 
-@pytest.mark.parametrize("env", ["pusht", "wall"])
-def test_shipped_world_model_matches_its_manifest(env):
+@pytest.mark.parametrize("name", ["pusht_wm", "wall_wm", "pusht_wm_dagger1"])
+def test_shipped_world_model_matches_its_manifest(name):
+    """Each shipped world model on fresh expert episodes, against its wm-eval figures; a variant trained on the
+    default's frozen encoder (no wm-eval of its own) against the default's, and its encoder must be the default's."""
     torch.set_num_threads(1)
-    manifest = json.loads((CKPT / f"{env}_wm.json").read_text())
-    model, _ = load_checkpoint(CKPT / manifest["checkpoint"])
+    env = name.split("_")[0]
+    manifest = json.loads((CKPT / f"{name}.json").read_text())
+    path = CKPT / manifest["checkpoint"]
+    assert hashlib.sha256(path.read_bytes()).hexdigest() == manifest["sha256"]
+    model, _ = load_checkpoint(path)
+    if "wm_eval" not in manifest:
+        default = json.loads((CKPT / f"{env}_wm.json").read_text())
+        base, _ = load_checkpoint(CKPT / default["checkpoint"])
+        assert all(torch.equal(a, b) for a, b in zip(model.encoder.state_dict().values(),
+                                                      base.encoder.state_dict().values()))
+        manifest = {**manifest, "wm_eval": default["wm_eval"]}
     probe = load_probe(CKPT / manifest["probe"])
     assert (CKPT / manifest["checkpoint"]).stat().st_size <= 20 * 1024 * 1024
     eps = fresh_expert_frames(env)
