@@ -174,7 +174,7 @@ def collect(cfg: CollectConfig, out: str | Path, progress: bool = True) -> dict:
             bar.update(len(job[3]))
     bar.close()
     elapsed = time.time() - t0
-    meta = summarise(out, cfg, len(jobs), elapsed, steps)
+    meta = summarise(out, cfg, elapsed, steps)
     (out / "meta.json").write_text(json.dumps(meta, indent=1))
     return meta
 
@@ -183,14 +183,15 @@ def _single_thread() -> None:
     os.environ["OMP_NUM_THREADS"] = "1"
 
 
-def summarise(out: Path, cfg, n_shards: int, elapsed: float, new_steps: int) -> dict:
+def summarise(out: Path, cfg, elapsed: float, new_steps: int) -> dict:
     """meta.json: settings, per-episode table and the statistics the world model normalises with. `cfg` is the
-    collection's dataclass (CollectConfig, or planner_rollouts.PlannerCollectConfig): env, resolution, workers."""
+    collection's dataclass (CollectConfig, or planner_rollouts.PlannerCollectConfig): env, resolution, episodes,
+    shard_size, workers."""
     env = make(cfg.env, resolution=cfg.resolution)
     meta = {
         "format": FORMAT, "version": FORMAT_VERSION, "env": cfg.env,
         "env_config": asdict(env.config), "resolution": cfg.resolution, "collect": asdict(cfg),
-        "shards": [shard_name(i) for i in range(n_shards)],
+        "shards": [shard_name(i) for i in range((cfg.episodes + cfg.shard_size - 1) // cfg.shard_size)],
     }
     (out / "meta.json").write_text(json.dumps(meta))  # lets load_dataset read the shards
     data = load_dataset(out, with_stats=False, with_obs=False)  # 22 GB of frames for 4,500 Push-T episodes

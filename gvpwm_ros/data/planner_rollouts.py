@@ -70,8 +70,10 @@ class PlannerCollectConfig:
             raise ValueError(f"first_task must be >= 0, got {self.first_task}")
         if self.horizon < 4:
             raise ValueError(f"horizon must be at least 4 model steps, got {self.horizon}")
-        if self.method not in ("gvpwm", "mpc_cem", "mpc_gd", "unipi"):
-            raise ValueError(f"unknown method {self.method!r}")
+        from gvpwm_ros.planning.factory import METHODS
+
+        if self.method not in METHODS:
+            raise ValueError(f"unknown method {self.method!r}: expected one of {', '.join(METHODS)}")
         if self.shard_size < 1 or self.workers < 1:
             raise ValueError("shard_size and workers must be positive")
 
@@ -177,6 +179,6 @@ def collect_planner(cfg: PlannerCollectConfig, out: str | Path, progress: bool =
     bar.close()
     elapsed = time.time() - t0
     steps = done * cfg.horizon * cfg.frameskip
-    meta = summarise(out, cfg, len(jobs), elapsed, steps)
+    meta = summarise(out, cfg, elapsed, steps)
     (out / "meta.json").write_text(json.dumps(meta, indent=1))
     return meta
