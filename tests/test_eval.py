@@ -1,5 +1,6 @@
 """Evaluation: a two-task end-to-end run of a real planner on a real (small, untrained) world model, the report."""
 
+import hashlib
 import inspect
 import json
 import subprocess
@@ -9,7 +10,7 @@ import torch
 
 from gvpwm_ros.eval.episode import run_episode
 from gvpwm_ros.eval.report import write_report
-from gvpwm_ros.eval.runner import EvalSpec, code_version, load_records, run_eval
+from gvpwm_ros.eval.runner import EvalSpec, code_version, load_records, model_version, run_eval
 from gvpwm_ros.planning.base import Planner
 from gvpwm_ros.planning.factory import make_planner
 from gvpwm_ros.world_model.config import WorldModelConfig
@@ -37,6 +38,7 @@ def test_two_task_end_to_end_eval_and_report(tmp_path, wm_path):
         assert len(r["actions"]) == 125 and isinstance(r["success"], bool)
         assert r["plan_s"] > 0 and 0.0 <= r["coverage"] <= 1.0 and r["method"] == "gvpwm"
         assert r["code"] == code_version()  # the code that made it
+        assert r["models"] == {"world_model": hashlib.sha256(open(wm_path, "rb").read()).hexdigest()[:16]}
     # Resumable: a second run adds nothing.
     run_eval(spec, tmp_path, workers=1, progress=False)
     assert len(load_records(path)) == 2
@@ -59,6 +61,19 @@ def test_two_task_end_to_end_eval_and_report(tmp_path, wm_path):
     # Every row names the commits its episodes were made with.
     commit = code_version()["commit"]
     assert all(r["code_commits"] == ([commit[:10]] if commit else []) for r in rows)
+    # ... and the checkpoint its planner loaded.
+    assert all(r["models"] == [f"world_model {records[0]['models']['world_model']}"] for r in rows)
+    assert records[0]["models"]["world_model"] in text
+
+
+def test_model_version_names_the_checkpoint_each_method_loads(wm_path):
+    from gvpwm_ros.planning.factory import default_checkpoint
+
+    shipped = hashlib.sha256(default_checkpoint("pusht", "wm").read_bytes()).hexdigest()[:16]
+    assert model_version(EvalSpec(method="mpc_cem", source="none")) == {"world_model": shipped}
+    assert model_version(EvalSpec(world_model=wm_path)) != {"world_model": shipped}
+    idm = hashlib.sha256(default_checkpoint("pusht", "idm").read_bytes()).hexdigest()[:16]
+    assert model_version(EvalSpec(method="unipi")) == {"idm": idm}
 
 
 def test_code_version_names_the_commit_and_uncommitted_library_changes(tmp_path):

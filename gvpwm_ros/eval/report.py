@@ -47,6 +47,8 @@ def summarise(out_dir: Path = RESULTS_DIR) -> list[dict]:
             row["preset"] = preset
         stamps = [r.get("code") or {} for r in rs]  # gvpwm_ros.eval.runner.code_version, absent on older runs
         row["code_commits"] = sorted({c["commit"][:10] for c in stamps if c.get("commit")})
+        models = {f"{k} {v}" for r in rs for k, v in (r.get("models") or {}).items()}  # runner.model_version
+        row["models"] = sorted(models)
         if any(c.get("dirty") for c in stamps):
             row["episodes_uncommitted_code"] = sum(bool(c.get("dirty")) for c in stamps)
         if env == "pusht":
@@ -140,12 +142,13 @@ def render_report(rows: list[dict]) -> str:
         out += ["## Code versions", "",
                 "The commit each run's episodes were made with (runs from before records were stamped carry none; "
                 "results/eval/COMMANDS.md says which code made them). Episodes made with uncommitted changes in "
-                "gvpwm_ros/ are counted: such a run may not reproduce from its commit.", ""]
+                "gvpwm_ros/ are counted: such a run may not reproduce from its commit. The last column names the checkpoint "
+                "the planner loaded (runs from before checkpoints were stamped carry none).", ""]
         body = [[r["env"], str(r["horizon"]), _display(r["method"], _preset(r)), r["source"],
                  str(r.get("severity", "")), r.get("tag", ""), str(r["episodes"]), ", ".join(r["code_commits"]),
-                 str(r.get("episodes_uncommitted_code", 0))] for r in stamped]
+                 str(r.get("episodes_uncommitted_code", 0)), ", ".join(r["models"])] for r in stamped]
         out += [_table(["env", "T", "method", "source", "severity", "tag", "episodes", "commits",
-                        "episodes with uncommitted code"], body), ""]
+                        "episodes with uncommitted code", "checkpoint sha256 (first 16)"], body), ""]
     return "\n".join(out)
 
 

@@ -130,6 +130,20 @@ def code_version(root: Path = Path(__file__).resolve().parents[2]) -> dict:
     return {"commit": commit, "dirty": None if status is None else bool(status)}
 
 
+def model_version(spec: EvalSpec) -> dict:
+    """The sha256 (first 16 hex digits) of the checkpoint the setting's planner loads, stamped on every record
+    beside the code: the shipped default can change between runs, and a run's records then still say which model
+    made them. UniPi loads the inverse-dynamics model; every other method the world model."""
+    import hashlib
+
+    from gvpwm_ros.planning.factory import default_checkpoint
+
+    kind, path = (("idm", spec.idm or default_checkpoint(spec.env, "idm")) if spec.method == "unipi"
+                  else ("world_model", spec.world_model or default_checkpoint(spec.env, "wm")))
+    digest = hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
+    return {kind: digest}
+
+
 def run_eval(spec: EvalSpec, out_dir: Path = RESULTS_DIR, workers: int = 2, progress: bool = True) -> Path:
     """Run (or resume) a setting; returns its JSONL path."""
     from gvpwm_ros.data.tasks import load_taskset
@@ -148,7 +162,7 @@ def run_eval(spec: EvalSpec, out_dir: Path = RESULTS_DIR, workers: int = 2, prog
     (path.with_suffix(".spec.json")).write_text(json.dumps(asdict(spec), indent=1))
     bar = tqdm(total=spec.n, initial=spec.n - len(todo), desc=spec.name, unit="ep", disable=not progress)
     wins = sum(json.loads(x)["success"] for x in path.read_text().splitlines() if x.strip()) if done else 0
-    code = code_version()
+    code, models = code_version(), model_version(spec)
     with path.open("a") as f, ExitStack() as stack:
         if workers > 1 and len(todo) > 1:
             pool = stack.enter_context(get_context("spawn").Pool(workers, initializer=_init_worker,
@@ -159,7 +173,7 @@ def run_eval(spec: EvalSpec, out_dir: Path = RESULTS_DIR, workers: int = 2, prog
             records = map(_run_one, todo)
         for record in records:
             wins += record["success"]
-            f.write(json.dumps({**record, "code": code}) + "\n")
+            f.write(json.dumps({**record, "code": code, "models": models}) + "\n")
             f.flush()
             bar.update(1)
             bar.set_postfix(success=f"{wins}/{bar.n}")
