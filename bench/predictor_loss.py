@@ -4,7 +4,8 @@ Validation loss in a training log is on the validation split only, and each run 
 checkpoints on one dataset's windows with the exact loss `gvpwm train` minimises (world_model/train.rollout_loss):
 e.g. the shipped model and one trained with planner rollouts (`--extra-data`), on the held-out planner episodes.
 Checkpoints that share an encoder (`gvpwm train --encoder-from`) are also scored by the block position the encoder's
-probe reads off their predictions, which is what a Push-T success test looks at.
+probe reads off their predictions: block, agent, and the two together (the joint norm a Push-T success test
+thresholds at 20 units).
 
     python bench/predictor_loss.py data/pusht_planner --episodes-mod 10 9 \
         --checkpoint gvpwm_ros/checkpoints/pusht_wm.pt --checkpoint runs/pusht_dagger1/model.pt \
@@ -48,10 +49,15 @@ def score(ckpt: str, data, starts: np.ndarray, rollout: int, probe=None) -> dict
            f"visual_mse_{rollout}": per_step[-1]}
     if probe is not None:  # Push-T: the block position the probe reads off each prediction, against the true one
         pred = model.rollout(z[:, :h], a[:, : h - 1], a[:, h - 1:])[..., : model.visual_dim]
-        block = probe(pred.reshape(-1, model.visual_dim)).reshape(len(starts), rollout, -1)[..., 2:4].numpy()
-        err = np.linalg.norm(block - data.state[frames[:, h:], 2:4], axis=-1)  # (B, R) env units
-        for j in (1, 5, rollout):
-            row[f"block_error_{j}_median"] = float(np.median(err[:, j - 1]))
+        pose = probe(pred.reshape(-1, model.visual_dim)).reshape(len(starts), rollout, -1).numpy()
+        truth = data.state[frames[:, h:]]
+        errors = {"block": np.linalg.norm(pose[..., 2:4] - truth[..., 2:4], axis=-1),  # (B, R) env units
+                  "agent": np.linalg.norm(pose[..., :2] - truth[..., :2], axis=-1),
+                  # the success test's joint norm over agent and block position (envs/pusht_geometry.py)
+                  "joint": np.linalg.norm(pose[..., :4] - truth[..., :4], axis=-1)}
+        for name, err in errors.items():
+            for j in (1, 5, rollout):
+                row[f"{name}_error_{j}_median"] = float(np.median(err[:, j - 1]))
     return row
 
 
