@@ -4,7 +4,7 @@
     .venv/bin/python scripts/ship_checkpoint.py --env pusht --run runs/pusht_v1 --eval results/wm/pusht_wm_eval.json \
         --probe results/wm/pusht_probe.pt --command "gvpwm data collect ..." --command "gvpwm train ..."
 
-A variant beside the default (`--name pusht_wm_dagger1`) is planned with via `--world-model` and keeps the default's
+A variant beside the default (`--name pusht_wm_dagger1_pose2`) is planned with via `--world-model` and keeps the default's
 probe when it shares its encoder (`gvpwm train --encoder-from`): pass `--bench` figures instead of a wm-eval.
 """
 
