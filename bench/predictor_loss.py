@@ -47,7 +47,7 @@ def score(ckpt: str, data, starts: np.ndarray, rollout: int, probe=None) -> dict
     per_step = m["mse_per_step"]
     row = {"checkpoint": ckpt, "loss": float(loss), "visual_mse_1": per_step[0], "visual_mse_5": per_step[4],
            f"visual_mse_{rollout}": per_step[-1]}
-    if probe is not None:  # Push-T: the block position the probe reads off each prediction, against the true one
+    if probe is not None:  # Push-T: the positions the probe reads off each prediction, against the true ones
         pred = model.rollout(z[:, :h], a[:, : h - 1], a[:, h - 1:])[..., : model.visual_dim]
         pose = probe(pred.reshape(-1, model.visual_dim)).reshape(len(starts), rollout, -1).numpy()
         truth = data.state[frames[:, h:]]
