@@ -50,9 +50,12 @@ def main() -> None:
     payload = torch.load(ckpt, weights_only=True)
     train = payload["meta"].get("train", {})
     datasets = {}
-    for key in ("data", "val"):
-        meta = json.loads((Path(train["config"][key]) / "meta.json").read_text())
-        datasets[key] = {"path": train["config"][key], "split": meta["collect"]["split"],
+    folders = train["config"]["data"]
+    folders = [folders] if isinstance(folders, str) else folders  # several training folders since session 10
+    for key, folder in [("data" if i == 0 else f"data_{i}", f) for i, f in enumerate(folders)] + [
+            ("val", train["config"]["val"])]:
+        meta = json.loads((Path(folder) / "meta.json").read_text())
+        datasets[key] = {"path": folder, "split": meta["collect"]["split"],
                          "episodes": meta["episodes"], "collect": meta["collect"]}
     extra = train["config"].get("extra_data") or []
     for i, folder in enumerate([extra] if isinstance(extra, str) else extra):  # a string before several were allowed

@@ -183,3 +183,35 @@ def test_concat_datasets_keeps_episodes_in_order(pusht_data, tmp_path):
     collect(CollectConfig(env="wall", episodes=1, steps=20, workers=1), wall, progress=False)
     with pytest.raises(ValueError, match="cannot concatenate"):
         concat_datasets([a, load_dataset(wall)])
+
+
+def test_first_episode_extends_a_dataset_without_repeating_it(pusht_data, tmp_path):
+    from gvpwm_ros.world_model.train import load_training_data
+
+    later = tmp_path / "later"
+    collect(CollectConfig(env="pusht", episodes=3, first_episode=6, steps=60, shard_size=2, workers=1), later,
+            progress=False)
+    data = load_dataset(later)
+    assert list(data.seeds) == [6, 7, 8]
+    # Episode 6 of the split is the same episode whichever folder it is collected into.
+    again = rollout_episode("pusht", 6, 60, 0.5, 64)
+    assert np.array_equal(data.obs[: data.episode_length[0]], again["obs"])
+    both = load_training_data([str(pusht_data), str(later)], with_obs=False)
+    assert list(both.seeds) == list(range(9))
+    with pytest.raises(ValueError, match="share episodes"):
+        load_training_data([str(pusht_data), str(pusht_data)], with_obs=False)
+    with pytest.raises(ValueError, match="first_episode"):
+        CollectConfig(first_episode=-1)
+    with pytest.raises(ValueError, match="first_episode"):
+        CollectConfig(episodes=10, first_episode=999_995)
+
+
+def test_folders_collected_before_first_episode_still_resume(tmp_path):
+    out = tmp_path / "old"
+    cfg = CollectConfig(env="pusht", episodes=2, steps=30, shard_size=2, workers=1)
+    collect(cfg, out, progress=False)
+    meta = json.loads((out / "meta.json").read_text())
+    del meta["collect"]["first_episode"]  # the settings an older version recorded
+    (out / "meta.json").write_text(json.dumps(meta))
+    collect(cfg, out, progress=False)  # no "other settings" error
+    assert load_dataset(out).seeds.tolist() == [0, 1]

@@ -164,6 +164,14 @@ def test_tiny_training_run_end_to_end(tmp_path):
         dataclasses.replace(mixed, extra_fraction=1.0)
     assert mixed.extra_data == [str(tmp_path / "extra")]  # one folder as a string, or a list (one per round)
 
+    # Several training folders with disjoint episodes (collect --first-episode): all their windows are used.
+    collect(CollectConfig(env="pusht", split="train", episodes=1, first_episode=2, steps=80, workers=1,
+                          resolution=32), tmp_path / "train_more", progress=False)
+    two = dataclasses.replace(again, out=str(tmp_path / "two"), data=[str(tmp_path / "train"),
+                                                                     str(tmp_path / "train_more")])
+    load_checkpoint(train(two))
+    assert dataclasses.replace(again, data=[str(tmp_path / "train")]).data == str(tmp_path / "train")
+
 
 def test_pose_targets_are_bounded_and_a_linear_head_reads_rigid_keypoints_exactly():
     """Why the head is linear: keypoints fixed on a rigid body give its position and cos/sin angle linearly."""

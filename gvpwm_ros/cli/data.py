@@ -17,6 +17,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     c.add_argument("--episodes", type=int, required=True, help="number of episodes")
     c.add_argument("--out", type=Path, required=True, help="dataset folder (resumable: finished shards are kept)")
     c.add_argument("--split", choices=("train", "val", "test"), default="train", help="seed range (default train)")
+    c.add_argument("--first-episode", type=int, default=0,
+                   help="index of the first episode in the split (extend a dataset: the count of the folders before)")
     c.add_argument("--steps", type=int, default=0, help="env steps per episode (0: 400 Push-T, 120 Wall)")
     c.add_argument("--expert-fraction", type=float, default=0.5, help="share of expert episodes (default 0.5)")
     c.add_argument("--resolution", type=int, default=64, help="observation side in pixels (default 64)")
@@ -54,7 +56,8 @@ def main(args: argparse.Namespace) -> int:
     if args.action == "collect":
         from gvpwm_ros.data.collect import CollectConfig, collect
 
-        cfg = CollectConfig(env=args.env, split=args.split, episodes=args.episodes, steps=args.steps,
+        cfg = CollectConfig(env=args.env, split=args.split, episodes=args.episodes, first_episode=args.first_episode,
+                            steps=args.steps,
                             expert_fraction=args.expert_fraction, resolution=args.resolution,
                             shard_size=args.shard_size, workers=args.workers)
         meta = collect(cfg, args.out)

@@ -10,7 +10,8 @@ HELP = "train a world model: stage 1 keypoint autoencoder (then frozen), stage 2
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--env", choices=("pusht", "wall"), required=True)
-    parser.add_argument("--data", required=True, help="training dataset folder (train split)")
+    parser.add_argument("--data", required=True, nargs="+", metavar="DIR",
+                        help="training dataset folder(s) (train split; several: disjoint episodes, concatenated)")
     parser.add_argument("--val", required=True, help="validation dataset folder (val split)")
     parser.add_argument("--out", required=True, help="run folder: model.pt, log.jsonl, plots (resumes if present)")
     parser.add_argument("--ae-minutes", type=float, default=30.0, help="stage 1 wall-clock budget (default 30)")

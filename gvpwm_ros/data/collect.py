@@ -35,6 +35,9 @@ class CollectConfig:
     """train, val or test: picks the seed range."""
     episodes: int = 100
     """Number of episodes."""
+    first_episode: int = 0
+    """Index of the first episode in the split's seed range: a later folder extends a dataset without repeating its
+    episodes (train on both with `gvpwm train --data A B`)."""
     steps: int = 0
     """Env steps per episode (0: 400 for Push-T, 120 for Wall)."""
     expert_fraction: float = 0.5
@@ -53,6 +56,10 @@ class CollectConfig:
             raise ValueError(f"unknown split {self.split!r}: expected one of {', '.join(SPLIT_SEED_BASE)}")
         if not 0 < self.episodes <= 500_000:
             raise ValueError(f"episodes must be in [1, 500000], got {self.episodes}")
+        if not (isinstance(self.first_episode, int) and 0 <= self.first_episode
+                and self.first_episode + self.episodes <= 1_000_000):
+            raise ValueError(f"first_episode must be an int >= 0 with first_episode + episodes <= 1000000 (the "
+                             f"split's seed range), got {self.first_episode!r}")
         if not 0.0 <= self.expert_fraction <= 1.0:
             raise ValueError(f"expert_fraction must be in [0, 1], got {self.expert_fraction}")
         if self.steps == 0:
@@ -145,7 +152,10 @@ def claim_folder(out: Path, settings: dict) -> None:
     meta_path = out / "meta.json"
     if meta_path.exists():
         old = json.loads(meta_path.read_text())
-        if old.get("collect") != settings:
+        old_settings = old.get("collect") or {}
+        if "first_episode" in settings:  # folders from before the field started at episode 0
+            old_settings = {"first_episode": 0, **old_settings}
+        if old_settings != settings:
             raise ValueError(f"{out} already holds a dataset made with other settings ({old.get('collect')}); "
                              "choose another --out or delete it")
     else:
@@ -157,8 +167,9 @@ def collect(cfg: CollectConfig, out: str | Path, progress: bool = True) -> dict:
     out = Path(out)
     claim_folder(out, asdict(cfg))
     jobs = []
-    for shard, start in enumerate(range(0, cfg.episodes, cfg.shard_size)):
-        jobs.append((str(out), asdict(cfg), shard, list(range(start, min(start + cfg.shard_size, cfg.episodes)))))
+    first, end = cfg.first_episode, cfg.first_episode + cfg.episodes
+    for shard, start in enumerate(range(first, end, cfg.shard_size)):
+        jobs.append((str(out), asdict(cfg), shard, list(range(start, min(start + cfg.shard_size, end)))))
     t0 = time.time()
     steps = 0
     bar = tqdm(total=cfg.episodes, desc=f"collect {cfg.env}/{cfg.split}", unit="ep", disable=not progress)

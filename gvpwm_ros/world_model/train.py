@@ -31,8 +31,9 @@ class TrainConfig:
     """`gvpwm train` settings."""
 
     env: str = "pusht"
-    data: str = "data/pusht_train"
-    """Training dataset folder (train split)."""
+    data: str | list[str] = "data/pusht_train"
+    """Training dataset folder (train split), or several with disjoint episodes (e.g. `gvpwm data collect
+    --first-episode`), concatenated; a fresh model's normalisation statistics are the first folder's."""
     val: str = "data/pusht_val"
     """Validation dataset folder (val split): model selection only."""
     out: str = "runs/pusht"
@@ -85,6 +86,10 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.window_stride, int) or self.window_stride < 1:
             raise ValueError(f"window_stride must be a positive int, got {self.window_stride!r}")
+        if isinstance(self.data, (list, tuple)):
+            if not self.data:
+                raise ValueError("data needs at least one dataset folder")
+            self.data = self.data[0] if len(self.data) == 1 else list(self.data)
         if isinstance(self.extra_data, str):
             self.extra_data = [self.extra_data] if self.extra_data else []
         if not self.pose_loss_weight >= 0.0:
@@ -347,6 +352,19 @@ def predictor_on_encoder(cfg: TrainConfig) -> tuple[WorldModel, dict]:
     return model, {"started": time.strftime("%Y-%m-%d %H:%M:%S"), "ae_done": True, "encoder_from": cfg.encoder_from}
 
 
+def load_training_data(folders: str | list[str], with_obs: bool) -> Dataset:
+    """One training folder, or several concatenated; the same episode twice (overlapping seed ranges) would weigh it
+    double without anyone asking, so it is an error."""
+    if isinstance(folders, str):
+        return load_dataset(folders, with_obs=with_obs)
+    parts = [load_dataset(f, with_obs=with_obs) for f in folders]
+    seeds = np.concatenate([d.seeds for d in parts])
+    if len(np.unique(seeds)) < len(seeds):
+        raise ValueError(f"training folders {folders} share episodes (the same seeds): collect the later ones with "
+                         "gvpwm data collect --first-episode")
+    return concat_datasets(parts)
+
+
 def train(cfg: TrainConfig) -> Path:
     """Both stages; resumes stage 1 from `out/model.pt` + `model.state`, and skips it once done."""
     torch.manual_seed(cfg.seed)
@@ -359,7 +377,7 @@ def train(cfg: TrainConfig) -> Path:
     saved = torch.load(state_path, weights_only=True) if ckpt.exists() and state_path.exists() else None
     # Stage 2 needs latents only: without stage 1 to run, frames are encoded shard by shard, never all in memory.
     needs_frames = not (cfg.encoder_from or (saved or {}).get("ae_done"))
-    train_data = load_dataset(cfg.data, with_obs=needs_frames)
+    train_data = load_training_data(cfg.data, with_obs=needs_frames)
     val_data = load_dataset(cfg.val)
     if train_data.meta["env"] != cfg.env:
         raise ValueError(f"{cfg.data} holds {train_data.meta['env']} data, not {cfg.env}")
