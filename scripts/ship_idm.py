@@ -4,6 +4,8 @@
     .venv/bin/python scripts/ship_idm.py --env pusht --checkpoint runs/pusht_idm/idm.pt --data data/pusht_train \
         --val data/pusht_val --command "gvpwm train-idm --env pusht ..."
 
+A variant beside the default (`--name pusht_idm_data6k`) is what `gvpwm eval run --idm` takes.
+
 The manifest holds what tests/test_shipped_models.py checks the shipped file against (its validation MSE on the
 normalised action chunks) and how to make it again.
 """
@@ -33,14 +35,15 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--env", required=True, choices=("pusht", "wall"))
     p.add_argument("--checkpoint", required=True, type=Path, help="written by gvpwm train-idm --out")
-    p.add_argument("--data", required=True, type=Path, help="the training dataset folder")
+    p.add_argument("--data", required=True, type=Path, nargs="+", help="the training dataset folder(s)")
+    p.add_argument("--name", default="", help="file stem (default <env>_idm, the default checkpoint)")
     p.add_argument("--val", type=Path, default=None, help="the validation dataset folder")
     p.add_argument("--command", action="append", default=[], help="a command that made it (repeat, in order)")
     args = p.parse_args()
 
     if args.checkpoint.stat().st_size > MAX_BYTES:
         raise SystemExit(f"{args.checkpoint} is over the 20 MB limit for shipped checkpoints")
-    out = ROOT / "gvpwm_ros" / "checkpoints" / f"{args.env}_idm.pt"
+    out = ROOT / "gvpwm_ros" / "checkpoints" / f"{args.name or args.env + '_idm'}.pt"
     shutil.copyfile(args.checkpoint, out)
     blob = torch.load(out, weights_only=True)
     train = dict(blob.get("train", {}))
@@ -52,7 +55,8 @@ def main() -> None:
         "size_bytes": out.stat().st_size,
         "config": blob["config"],
         "commands": args.command,
-        "data": {"train": _dataset(args.data), **({"val": _dataset(args.val)} if args.val else {})},
+        "data": {**{"train" if i == 0 else f"train_{i}": _dataset(f) for i, f in enumerate(args.data)},
+                 **({"val": _dataset(args.val)} if args.val else {})},
         "training": train,
         "machine": {"platform": platform.platform(), "torch": torch.__version__},
         "what": "UniPi's inverse dynamics: frames o_t, o_{t+k} -> the k raw actions between them (normalised chunk); "

@@ -186,7 +186,7 @@ def test_concat_datasets_keeps_episodes_in_order(pusht_data, tmp_path):
 
 
 def test_first_episode_extends_a_dataset_without_repeating_it(pusht_data, tmp_path):
-    from gvpwm_ros.world_model.train import load_training_data
+    from gvpwm_ros.data.dataset import load_training_data
 
     later = tmp_path / "later"
     collect(CollectConfig(env="pusht", episodes=3, first_episode=6, steps=60, shard_size=2, workers=1), later,
@@ -204,6 +204,37 @@ def test_first_episode_extends_a_dataset_without_repeating_it(pusht_data, tmp_pa
         CollectConfig(first_episode=-1)
     with pytest.raises(ValueError, match="first_episode"):
         CollectConfig(episodes=10, first_episode=999_995)
+
+
+def test_shard_pool_draws_true_windows_from_every_shard_in_turn(pusht_data, tmp_path):
+    """Streaming for data larger than memory: each sampled window is the dataset's own (frames, state and action
+    chunk agree), every shard of every folder becomes resident in turn, and a seed fixes the draw."""
+    from gvpwm_ros.data.dataset import load_training_data
+    from gvpwm_ros.data.shard_pool import ShardPool, frame_bytes
+
+    later = tmp_path / "later"
+    collect(CollectConfig(env="pusht", episodes=2, first_episode=6, steps=60, shard_size=1, workers=1), later,
+            progress=False)
+    folders = [pusht_data, later]
+    full = load_training_data([str(f) for f in folders], with_obs=True)
+    pool = ShardPool(folders, resident=2, frameskip=5, swap_every=1, seed=3)
+    assert len(pool.files) == 4 and pool.resident == 2 and frame_bytes(pool.index) == full.obs.nbytes
+    seen = set(pool.loaded)
+    for _ in range(8):
+        w = pool.sample(16)
+        seen |= set(pool.loaded)
+        assert w["obs"].shape == (16, 2, 64, 64, 3) and w["action"].shape == (16, 1, 10)
+        for i in range(16):
+            t = int(np.flatnonzero((full.state == w["state"][i, 0]).all(axis=1))[0])
+            assert np.array_equal(full.obs[t + 5], w["obs"][i, 1]) and np.array_equal(full.state[t + 5], w["state"][i, 1])
+            assert np.array_equal(full.action[t:t + 5].reshape(-1), w["action"][i, 0])
+    assert seen == set(range(4)) and pool.swaps == 7
+    a, b = ShardPool(folders, resident=2, seed=5), ShardPool(folders, resident=2, seed=5)
+    assert all(np.array_equal(a.sample(8)["obs"], b.sample(8)["obs"]) for _ in range(3))
+    with pytest.raises(ValueError, match="positive"):
+        ShardPool(folders, resident=0)
+    with pytest.raises(ValueError, match="share episodes"):
+        ShardPool([pusht_data, pusht_data], resident=1)
 
 
 def test_folders_collected_before_first_episode_still_resume(tmp_path):

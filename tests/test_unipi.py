@@ -133,3 +133,29 @@ def test_train_idm_verb(pusht_dir, tmp_path):
     # Cheap to import: `gvpwm --help` imports every verb module.
     code = "import sys, gvpwm_ros.cli.train_idm as v; assert v.HELP; print('torch' in sys.modules)"
     assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout == "False\n"
+
+
+def test_train_idm_streams_data_larger_than_its_frame_budget(pusht_dir, tmp_path):
+    """Two folders whose frames exceed --frames-gb train from a shard pool (which needs --val); the model is the
+    same kind of checkpoint."""
+    later = tmp_path / "later"
+    collect(CollectConfig(env="pusht", episodes=2, first_episode=4, steps=60, shard_size=1, workers=1), later,
+            progress=False)
+    parser = argparse.ArgumentParser()
+    verb.add_arguments(parser)
+    out = tmp_path / "stream.pt"
+    base = ["--env", "pusht", "--data", str(pusht_dir), str(later), "--out", str(out), "--steps", "6",
+            "--batch-size", "4", "--device", "cpu", "--frames-gb", "0.001", "--swap-every", "2"]
+    with pytest.raises(ValueError, match="needs a validation folder"):
+        verb.main(parser.parse_args(base))
+    assert verb.main(parser.parse_args(base + ["--val", str(later)])) == 0 and load_idm(out).cfg.frameskip == 5
+    from gvpwm_ros.data.shard_pool import ShardPool
+
+    pool = ShardPool([pusht_dir, later], resident=1, swap_every=2)
+    tcfg = IDMTrainConfig(steps=6, batch_size=4, warmup_steps=0, val_every=3, checkpoint_every=3)
+    _, log = train_idm(pool, IDMConfig(**TINY), tcfg, val_data=load_dataset(later), progress=False)
+    assert log["steps"] == 6 and log["shard_swaps"] == 2 and log["windows"] == 6 * (61 - 5)
+    with pytest.raises(ValueError, match="needs a validation dataset"):
+        train_idm(pool, IDMConfig(**TINY), tcfg, progress=False)
+    with pytest.raises(ValueError, match="frame skip"):
+        train_idm(pool, IDMConfig(frameskip=3, **TINY), tcfg, val_data=load_dataset(later), progress=False)

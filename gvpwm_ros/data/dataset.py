@@ -155,3 +155,16 @@ def concat_datasets(parts: list[Dataset]) -> Dataset:
                    np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64), lengths,
                    *(np.concatenate([getattr(d, k) for d in parts]) for k in ("seeds", "kinds", "layouts")),
                    None, tuple(parts) if obs is None else ())
+
+
+def load_training_data(folders: str | list[str], with_obs: bool) -> Dataset:
+    """One training folder, or several concatenated; the same episode twice (overlapping seed ranges) would weigh it
+    double without anyone asking, so it is an error."""
+    if isinstance(folders, str):
+        return load_dataset(folders, with_obs=with_obs)
+    parts = [load_dataset(f, with_obs=with_obs) for f in folders]
+    seeds = np.concatenate([d.seeds for d in parts])
+    if len(np.unique(seeds)) < len(seeds):
+        raise ValueError(f"training folders {folders} share episodes (the same seeds): collect the later ones with "
+                         "gvpwm data collect --first-episode")
+    return concat_datasets(parts)

@@ -29,6 +29,7 @@ from torch import nn
 from tqdm import tqdm
 
 from gvpwm_ros.data.dataset import Dataset
+from gvpwm_ros.data.shard_pool import ShardPool
 
 CHECKPOINT_FORMAT = "gvpwm-idm"
 CHECKPOINT_VERSION = 1
@@ -200,10 +201,14 @@ def load_idm(path: str | Path, map_location: str | torch.device = "cpu") -> Inve
 
 
 def _batch(data: Dataset, starts: np.ndarray, frameskip: int, device: torch.device) -> tuple[torch.Tensor, ...]:
-    w = data.windows(starts, num_frames=2, frameskip=frameskip)
+    return _tensors(data.windows(starts, num_frames=2, frameskip=frameskip), frameskip, device)
+
+
+def _tensors(w: dict[str, np.ndarray], frameskip: int, device: torch.device) -> tuple[torch.Tensor, ...]:
+    """Windows of 2 frames (Dataset.windows, ShardPool.sample) -> (o_t, o_{t+k}, p_t, raw chunk (B, k, 2))."""
     return (torch.from_numpy(w["obs"][:, 0]).to(device), torch.from_numpy(w["obs"][:, 1]).to(device),
             torch.from_numpy(w["proprio"][:, 0]).to(device),
-            torch.from_numpy(w["action"][:, 0].reshape(len(starts), frameskip, 2)).to(device))
+            torch.from_numpy(w["action"][:, 0].reshape(len(w["obs"]), frameskip, 2)).to(device))
 
 
 def _loss(model: InverseDynamicsModel, batch: tuple[torch.Tensor, ...]) -> torch.Tensor:
@@ -234,15 +239,27 @@ def _check_data(data: Dataset, cfg: IDMConfig, what: str) -> None:
         raise ValueError(f"{what} has {data.proprio.shape[1]} proprio values, the model wants {cfg.proprio_dim}")
 
 
-def train_idm(data: Dataset, cfg: IDMConfig, tcfg: IDMTrainConfig, out: str | Path | None = None,
+def train_idm(data: Dataset | ShardPool, cfg: IDMConfig, tcfg: IDMTrainConfig, out: str | Path | None = None,
               val_data: Dataset | None = None, device: str | torch.device = "cpu",
               progress: bool = True) -> tuple[InverseDynamicsModel, dict]:
     """Train on every 2-frame window of `data` at cfg.frameskip; returns the model and a log of the losses.
 
-    Validation uses `val_data`, or else the last episodes of `data` (held out from training). Checkpoints go to
-    `out` every tcfg.checkpoint_every steps and at the end. Seeds torch's global generator with tcfg.seed."""
+    `data` is a dataset in memory, or a ShardPool of 2-frame windows at cfg.frameskip for data larger than memory
+    (which then needs `val_data`). Validation uses `val_data`, or else the last episodes of `data` (held out from
+    training). Checkpoints go to `out` every tcfg.checkpoint_every steps and at the end. Seeds torch's global
+    generator with tcfg.seed."""
     device = torch.device(device)
-    _check_data(data, cfg, "training data")
+    pool = data if isinstance(data, ShardPool) else None
+    if pool is not None:
+        if (pool.num_frames, pool.frameskip) != (2, cfg.frameskip):
+            raise ValueError(f"the shard pool cuts {pool.num_frames}-frame windows at frame skip {pool.frameskip}; "
+                             f"the model wants 2 frames at {cfg.frameskip}")
+        if val_data is None:
+            raise ValueError("training from a shard pool needs a validation dataset (val_data)")
+        data = pool.index
+        _check_data(pool.shards[0][0], cfg, "training data")
+    else:
+        _check_data(data, cfg, "training data")
     torch.manual_seed(tcfg.seed)
     rng = np.random.default_rng(tcfg.seed)
     starts = data.window_starts(num_frames=2, frameskip=cfg.frameskip)
@@ -285,7 +302,11 @@ def train_idm(data: Dataset, cfg: IDMConfig, tcfg: IDMTrainConfig, out: str | Pa
         lr *= min(1.0, (step + 1) / tcfg.warmup_steps) if tcfg.warmup_steps else 1.0
         for group in opt.param_groups:
             group["lr"] = lr
-        loss = _loss(model, _batch(data, rng.choice(starts, tcfg.batch_size), cfg.frameskip, device))
+        if pool is not None:
+            batch = _tensors(pool.sample(tcfg.batch_size), cfg.frameskip, device)
+        else:
+            batch = _batch(data, rng.choice(starts, tcfg.batch_size), cfg.frameskip, device)
+        loss = _loss(model, batch)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         nn.utils.clip_grad_norm_(model.parameters(), tcfg.grad_clip)
@@ -305,4 +326,6 @@ def train_idm(data: Dataset, cfg: IDMConfig, tcfg: IDMTrainConfig, out: str | Pa
         validate(step)
     checkpoint(step)
     log.update(steps=step, seconds=round(time.time() - t0, 2))
+    if pool is not None:
+        log.update(shards=len(pool.files), resident_shards=pool.resident, shard_swaps=pool.swaps)
     return model.eval(), log

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from gvpwm_ros.data.dataset import Dataset, concat_datasets, load_dataset
+from gvpwm_ros.data.dataset import Dataset, concat_datasets, load_dataset, load_training_data
 from gvpwm_ros.world_model.config import WorldModelConfig
 from gvpwm_ros.world_model.keypoints import reconstruction_loss, to_float_images
 from gvpwm_ros.world_model.model import WorldModel, fit_proprio_readout, load_checkpoint, save_checkpoint
@@ -350,19 +350,6 @@ def predictor_on_encoder(cfg: TrainConfig) -> tuple[WorldModel, dict]:
     model.encoder.load_state_dict(source.encoder.state_dict())
     model.decoder.load_state_dict(source.decoder.state_dict())
     return model, {"started": time.strftime("%Y-%m-%d %H:%M:%S"), "ae_done": True, "encoder_from": cfg.encoder_from}
-
-
-def load_training_data(folders: str | list[str], with_obs: bool) -> Dataset:
-    """One training folder, or several concatenated; the same episode twice (overlapping seed ranges) would weigh it
-    double without anyone asking, so it is an error."""
-    if isinstance(folders, str):
-        return load_dataset(folders, with_obs=with_obs)
-    parts = [load_dataset(f, with_obs=with_obs) for f in folders]
-    seeds = np.concatenate([d.seeds for d in parts])
-    if len(np.unique(seeds)) < len(seeds):
-        raise ValueError(f"training folders {folders} share episodes (the same seeds): collect the later ones with "
-                         "gvpwm data collect --first-episode")
-    return concat_datasets(parts)
 
 
 def train(cfg: TrainConfig) -> Path:
