@@ -206,6 +206,16 @@ def test_first_episode_extends_a_dataset_without_repeating_it(pusht_data, tmp_pa
         CollectConfig(episodes=10, first_episode=999_995)
 
 
+def test_obs_at_reads_a_sample_of_frames_shard_by_shard(pusht_data):
+    """What wm-eval fits its probe with: the same frames, in the order asked, whether or not they are in memory."""
+    full, lean = load_dataset(pusht_data), load_dataset(pusht_data, with_obs=False)
+    assert lean.obs is None
+    idx = np.array([300, 0, 243, 244, 5, 365])  # both shards (244 frames each side of the boundary), unsorted
+    assert np.array_equal(lean.obs_at(idx), full.obs[idx]) and np.array_equal(full.obs_at(idx), full.obs[idx])
+    with pytest.raises(IndexError, match="frame indices"):
+        lean.obs_at(np.array([full.num_frames]))
+
+
 def test_shard_pool_draws_true_windows_from_every_shard_in_turn(pusht_data, tmp_path):
     """Streaming for data larger than memory: each sampled window is the dataset's own (frames, state and action
     chunk agree), every shard of every folder becomes resident in turn, and a seed fixes the draw."""

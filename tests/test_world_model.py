@@ -308,3 +308,21 @@ def test_pose_map_is_a_least_squares_fit_and_weighs_the_rollout_loss():
     assert len(info["mse_per_step"]) == 2
     with pytest.raises(ValueError, match="pose_loss_weight"):
         TrainConfig(pose_loss_weight=-1.0)
+
+
+def test_wm_eval_end_to_end_on_tiny_data(tmp_path):
+    """`gvpwm wm-eval` on tiny folders: the probe's frames come from a train folder loaded without its frames (one
+    shard at a time, so a folder larger than memory works), and every figure the manifests quote is there."""
+    from gvpwm_ros.world_model.evaluate import EvalConfig, evaluate
+
+    collect(CollectConfig(env="pusht", split="train", episodes=3, steps=60, shard_size=1, workers=1), tmp_path / "tr",
+            progress=False)
+    collect(CollectConfig(env="pusht", split="test", episodes=2, steps=60, expert_fraction=1.0, workers=1),
+            tmp_path / "te", progress=False)
+    cfg = EvalConfig(checkpoint="tiny", train=str(tmp_path / "tr"), heldout=str(tmp_path / "te"), probe_frames=100,
+                     probe_steps=20, windows=8, threads=1)
+    result = evaluate(cfg, model=small_model())
+    assert result["heldout_frames"] == 2 * 61 and set(result["frozen_probe"]) >= {"block_position", "agent_position"}
+    assert result["rollout"] and all("probe_on_prediction" in r for r in result["rollout"].values())
+    with pytest.raises(ValueError, match="same split"):
+        evaluate(dataclasses.replace(cfg, train=cfg.heldout), model=small_model())

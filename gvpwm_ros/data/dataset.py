@@ -90,6 +90,24 @@ class Dataset:
             with np.load(self.path / name) as z:
                 yield z["obs"]
 
+    def obs_at(self, frames: np.ndarray) -> np.ndarray:
+        """The frames at global indices `frames`, in that order; without the frames in memory they are read shard by
+        shard, so a sample (a probe's 60,000 frames) of a dataset larger than memory costs one shard at a time."""
+        frames = np.asarray(frames, dtype=np.int64)
+        if self.obs is not None:
+            return self.obs[frames]
+        if len(frames) and (frames.min() < 0 or frames.max() >= self.num_frames):
+            raise IndexError(f"frame indices must be in [0, {self.num_frames}), got {frames.min()}..{frames.max()}")
+        order = np.argsort(frames, kind="stable")
+        sorted_frames, blocks, offset = frames[order], [], 0
+        for block in self.iter_obs():
+            lo, hi = np.searchsorted(sorted_frames, [offset, offset + len(block)])
+            blocks.append(block[sorted_frames[lo:hi] - offset])
+            offset += len(block)
+        out = np.empty((len(frames), *blocks[0].shape[1:]), dtype=blocks[0].dtype)
+        out[order] = np.concatenate(blocks)
+        return out
+
     def episode_of(self, frames: np.ndarray) -> np.ndarray:
         """Index of the episode each frame belongs to."""
         return np.searchsorted(self.episode_start, frames, side="right") - 1

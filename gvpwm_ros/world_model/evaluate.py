@@ -141,14 +141,14 @@ def evaluate(cfg: EvalConfig, model: WorldModel | None = None, probe_out: Path |
         model, _ = load_checkpoint(cfg.checkpoint)
     env = model.cfg.env
     rng = np.random.default_rng(cfg.seed)
-    train: Dataset = load_dataset(cfg.train)
+    train: Dataset = load_dataset(cfg.train, with_obs=False)  # the probe's frames are read shard by shard
     held: Dataset = load_dataset(cfg.heldout).select(cfg.kinds)
     if train.meta["collect"]["split"] == held.meta["collect"]["split"]:
         raise ValueError("the probe's training data and the held-out data come from the same split")
 
     # 1. Probe on frozen train latents (visual part only: the image must hold the pose, not the proprio).
-    idx = np.sort(rng.choice(len(train.obs), min(cfg.probe_frames, len(train.obs)), replace=False))
-    sub = Dataset(train.meta, train.obs[idx], train.proprio[idx], train.state[idx], train.action[idx],
+    idx = np.sort(rng.choice(train.num_frames, min(cfg.probe_frames, train.num_frames), replace=False))
+    sub = Dataset(train.meta, train.obs_at(idx), train.proprio[idx], train.state[idx], train.action[idx],
                   np.array([0]), np.array([len(idx)]), train.seeds[:1], train.kinds[:1], train.layouts[:1])
     z_train = latent_table(model, sub, "encode probe frames")[:, : model.visual_dim]
     probe = fit_probe(z_train, probe_targets(env, sub.state), cfg.probe_steps, cfg.seed)
