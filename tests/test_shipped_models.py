@@ -66,14 +66,15 @@ def test_shipped_world_model_matches_its_manifest(name):
         assert np.median(errors) <= 1.5 * stated + 2.0, (name, np.median(errors), stated)
 
 
-@pytest.mark.parametrize("env", ["pusht", "wall"])
-def test_shipped_inverse_dynamics_model_matches_its_manifest(env):
+@pytest.mark.parametrize("name", ["pusht_idm", "wall_idm", "pusht_idm_data6k"])
+def test_shipped_inverse_dynamics_model_matches_its_manifest(name):
     """UniPi's shipped IDMs: on fresh expert episodes their action chunks are as accurate as their manifests'
     validation figures say, and far better than predicting the mean action."""
     from gvpwm_ros.planning.inverse_dynamics import load_idm
 
     torch.set_num_threads(1)
-    manifest = json.loads((CKPT / f"{env}_idm.json").read_text())
+    env = name.split("_")[0]
+    manifest = json.loads((CKPT / f"{name}.json").read_text())
     path = CKPT / manifest["checkpoint"]
     assert path.stat().st_size <= 20 * 1024 * 1024
     model = load_idm(path)
