@@ -227,7 +227,8 @@ def test_shard_pool_draws_true_windows_from_every_shard_in_turn(pusht_data, tmp_
             progress=False)
     folders = [pusht_data, later]
     full = load_training_data([str(f) for f in folders], with_obs=True)
-    pool = ShardPool(folders, resident=2, frameskip=5, swap_every=1, seed=3)
+    index = load_training_data([str(f) for f in folders], with_obs=False)
+    pool = ShardPool(index, resident=2, frameskip=5, swap_every=1, seed=3)
     assert len(pool.files) == 4 and pool.resident == 2 and frame_bytes(pool.index) == full.obs.nbytes
     seen = set(pool.loaded)
     for _ in range(8):
@@ -239,12 +240,10 @@ def test_shard_pool_draws_true_windows_from_every_shard_in_turn(pusht_data, tmp_
             assert np.array_equal(full.obs[t + 5], w["obs"][i, 1]) and np.array_equal(full.state[t + 5], w["state"][i, 1])
             assert np.array_equal(full.action[t:t + 5].reshape(-1), w["action"][i, 0])
     assert seen == set(range(4)) and pool.swaps == 7
-    a, b = ShardPool(folders, resident=2, seed=5), ShardPool(folders, resident=2, seed=5)
+    a, b = ShardPool(index, resident=2, seed=5), ShardPool(index, resident=2, seed=5)
     assert all(np.array_equal(a.sample(8)["obs"], b.sample(8)["obs"]) for _ in range(3))
     with pytest.raises(ValueError, match="positive"):
-        ShardPool(folders, resident=0)
-    with pytest.raises(ValueError, match="share episodes"):
-        ShardPool([pusht_data, pusht_data], resident=1)
+        ShardPool(index, resident=0)
 
 
 def test_folders_collected_before_first_episode_still_resume(tmp_path):

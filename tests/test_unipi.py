@@ -148,10 +148,13 @@ def test_train_idm_streams_data_larger_than_its_frame_budget(pusht_dir, tmp_path
             "--batch-size", "4", "--device", "cpu", "--frames-gb", "0.001", "--swap-every", "2"]
     with pytest.raises(ValueError, match="needs a validation folder"):
         verb.main(parser.parse_args(base))
+    with pytest.raises(ValueError, match="share episodes"):
+        verb.main(parser.parse_args(base[:4] + [str(pusht_dir)] + base[5:] + ["--val", str(later)]))
     assert verb.main(parser.parse_args(base + ["--val", str(later)])) == 0 and load_idm(out).cfg.frameskip == 5
+    from gvpwm_ros.data.dataset import load_training_data
     from gvpwm_ros.data.shard_pool import ShardPool
 
-    pool = ShardPool([pusht_dir, later], resident=1, swap_every=2)
+    pool = ShardPool(load_training_data([str(pusht_dir), str(later)], with_obs=False), resident=1, swap_every=2)
     tcfg = IDMTrainConfig(steps=6, batch_size=4, warmup_steps=0, val_every=3, checkpoint_every=3)
     _, log = train_idm(pool, IDMConfig(**TINY), tcfg, val_data=load_dataset(later), progress=False)
     assert log["steps"] == 6 and log["shard_swaps"] == 2 and log["windows"] == 6 * (61 - 5)

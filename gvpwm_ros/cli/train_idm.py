@@ -33,7 +33,7 @@ def main(args: argparse.Namespace) -> int:
     import torch
 
     from gvpwm_ros.data.dataset import load_dataset, load_training_data
-    from gvpwm_ros.data.shard_pool import ShardPool, frame_bytes
+    from gvpwm_ros.data.shard_pool import ShardPool, frame_bytes, shard_files
     from gvpwm_ros.planning.inverse_dynamics import IDMConfig, IDMTrainConfig, train_idm
 
     if args.frames_gb <= 0 or args.swap_every < 1:
@@ -51,9 +51,8 @@ def main(args: argparse.Namespace) -> int:
         if val is None:
             raise ValueError(f"the frames of {' '.join(folders)} ({need / 1e9:.1f} GB) exceed --frames-gb "
                              f"{args.frames_gb:g}: streaming them needs a validation folder (--val)")
-        shards = sum(len(p.meta["shards"]) for p in (index.parts or (index,)))
-        resident = max(2, int(budget // (need / shards)))
-        data = ShardPool(folders, resident=resident, frameskip=args.frameskip, swap_every=args.swap_every,
+        resident = max(2, int(budget // (need / len(shard_files(index)))))
+        data = ShardPool(index, resident=resident, frameskip=args.frameskip, swap_every=args.swap_every,
                          seed=args.seed)
         print(f"train-idm: {need / 1e9:.1f} GB of frames > --frames-gb {args.frames_gb:g}: streaming "
               f"{data.resident} of {len(data.files)} shards at a time, one swapped every {args.swap_every} steps")

@@ -147,11 +147,21 @@ def load_dataset(path: str | Path, with_stats: bool = True, with_obs: bool = Tru
             raise FileNotFoundError(f"{shard} missing: the collection did not finish; run the same collect again")
         with np.load(shard) as z:  # uncompressed npz: a key not asked for is never read
             parts.append({k: z[k] for k in z.files if with_obs or k != "obs"})
-    cat = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
-    lengths = cat["lengths"]
-    return Dataset(meta, cat.get("obs"), cat["proprio"], cat["state"], cat["action"],
-                   np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64), lengths, cat["seeds"],
-                   cat["kinds"], cat["layouts"], path)
+    return _from_arrays(meta, {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}, path)
+
+
+def load_shard(folder: str | Path, meta: dict, name: str) -> Dataset:
+    """One shard file of a dataset folder (its meta.json as `meta`) as a Dataset of its own, frames included."""
+    with np.load(Path(folder) / name) as z:
+        return _from_arrays(meta, {k: z[k] for k in z.files}, None)
+
+
+def _from_arrays(meta: dict, arrays: dict[str, np.ndarray], path: Path | None) -> Dataset:
+    """A Dataset from a shard's arrays (or several shards' concatenated); obs may be absent."""
+    lengths = arrays["lengths"]
+    return Dataset(meta, arrays.get("obs"), arrays["proprio"], arrays["state"], arrays["action"],
+                   np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64), lengths, arrays["seeds"],
+                   arrays["kinds"], arrays["layouts"], path)
 
 
 def concat_datasets(parts: list[Dataset]) -> Dataset:

@@ -14,17 +14,12 @@ from pathlib import Path
 
 import numpy as np
 
-from gvpwm_ros.data.dataset import Dataset, load_training_data
+from gvpwm_ros.data.dataset import Dataset, load_shard
 
 
-def load_shard(folder: Path, meta: dict, name: str) -> Dataset:
-    """One shard file of a dataset folder as a Dataset of its own (frames included)."""
-    with np.load(folder / name) as z:
-        d = {k: z[k] for k in z.files}
-    lengths = d["lengths"]
-    return Dataset(meta, d["obs"], d["proprio"], d["state"], d["action"],
-                   np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64), lengths, d["seeds"], d["kinds"],
-                   d["layouts"], None)
+def shard_files(index: Dataset) -> list[tuple[Path, dict, str]]:
+    """(folder, its meta, shard name) of every shard of a dataset loaded without frames (one folder or several)."""
+    return [(Path(p.path), p.meta, name) for p in (index.parts or (index,)) for name in p.meta["shards"]]
 
 
 def frame_bytes(data: Dataset) -> int:
@@ -34,18 +29,18 @@ def frame_bytes(data: Dataset) -> int:
 
 
 class ShardPool:
-    """Windows of `num_frames` frames at `frameskip`, drawn from a rotating subset of the shards of `folders`.
+    """Windows of `num_frames` frames at `frameskip`, drawn from a rotating subset of the shards of `index`.
 
-    `index` is the folders' dataset without frames (the episodes, stats and meta of all of them: what the caller
-    normalises with and checks); `sample` returns the same dict as Dataset.windows."""
+    `index` is the training data loaded without frames (`load_training_data(folders, with_obs=False)`: the
+    episodes, stats and meta of every folder, what the caller normalises with and checks); `sample` returns the
+    same dict as Dataset.windows."""
 
-    def __init__(self, folders: list[str | Path], resident: int, num_frames: int = 2, frameskip: int = 5,
+    def __init__(self, index: Dataset, resident: int, num_frames: int = 2, frameskip: int = 5,
                  swap_every: int = 20, seed: int = 0) -> None:
         if resident < 1 or swap_every < 1:
             raise ValueError(f"resident shards and swap_every must be positive, got {resident}, {swap_every}")
-        self.index = load_training_data([str(f) for f in folders], with_obs=False)
-        parts = self.index.parts or (self.index,)
-        self.files = [(Path(p.path), p.meta, name) for p in parts for name in p.meta["shards"]]
+        self.index = index
+        self.files = shard_files(index)
         self.num_frames, self.frameskip, self.swap_every = num_frames, frameskip, swap_every
         self.rng = np.random.default_rng(seed)
         self.resident = min(resident, len(self.files))
