@@ -20,7 +20,7 @@ def fresh_expert_frames(env: str, episodes: int = 4, steps: int = 150) -> list[d
     return [rollout_episode(env, FRESH_SEEDS + i, steps, expert_fraction=1.0, resolution=64) for i in range(episodes)]
 
 
-@pytest.mark.parametrize("name", ["pusht_wm", "wall_wm", "pusht_wm_v2", "pusht_wm_dagger1_pose2", "pusht_wm_data6k"])
+@pytest.mark.parametrize("name", ["pusht_wm", "wall_wm", "pusht_wm_v2", "pusht_wm_v3", "pusht_wm_dagger1_pose2"])
 def test_shipped_world_model_matches_its_manifest(name):
     """Each shipped world model on fresh expert episodes, against its wm-eval figures; a variant trained on the
     default's frozen encoder (no wm-eval of its own) against the default's, and its encoder must be the default's."""
@@ -66,7 +66,7 @@ def test_shipped_world_model_matches_its_manifest(name):
         assert np.median(errors) <= 1.5 * stated + 2.0, (name, np.median(errors), stated)
 
 
-@pytest.mark.parametrize("name", ["pusht_idm", "wall_idm", "pusht_idm_data6k"])
+@pytest.mark.parametrize("name", ["pusht_idm", "wall_idm", "pusht_idm_data1500"])
 def test_shipped_inverse_dynamics_model_matches_its_manifest(name):
     """UniPi's shipped IDMs: on fresh expert episodes their action chunks are as accurate as their manifests'
     validation figures say, and far better than predicting the mean action."""
