@@ -54,6 +54,7 @@ def test_two_task_end_to_end_eval_and_report(tmp_path, wm_path):
     assert all(keys <= set(r) for r in rows) and {r["method"] for r in rows} == {"gvpwm", "mpc_cem"}
     text = report.read_text()
     assert "Table 1" in text and "GVP-WM (oracle)" in text and "(n=2)" in text
+    assert f"from {(tmp_path / 'runs').resolve()}/*.jsonl" in text  # where its rows came from
     # The tuned preset is a row of its own, never pooled with the paper's configuration.
     gvpwm = sorted((r.get("preset", "paper"), r["episodes"]) for r in rows if r["method"] == "gvpwm")
     assert gvpwm == [("paper", 2), ("tuned", 1)] and "GVP-WM tuned (oracle)" in text

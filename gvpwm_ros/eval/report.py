@@ -89,11 +89,13 @@ def _table(header: list[str], body: list[list[str]]) -> str:
     return "\n".join(lines)
 
 
-def render_report(rows: list[dict]) -> str:
+def render_report(rows: list[dict], runs_dir: str = "results/eval/runs") -> str:
+    """The report's markdown; `runs_dir` is where its rows were read (an archive's report says so)."""
     cols = [f"{'Push-T' if e == 'pusht' else 'Wall'} T={t}" for e, t in SETTINGS]
     out = ["# Evaluation report", "",
            "Success on the fixed task sets (50 tasks per setting unless n= says otherwise), same world model for every "
-           "world-model planner. Made by `gvpwm eval report` from results/eval/runs/*.jsonl. In Tables 3 and 4, where "
+           "world-model planner outside the tagged variants (the code-versions table names each run's checkpoint). "
+           f"Made by `gvpwm eval report` from {runs_dir}/*.jsonl. In Tables 3 and 4, where "
            f"shorter runs used a set's first {FIRST} tasks, a cell \"a (n={FIRST}; b on n=50)\" gives a longer run's "
            f"success a on those {FIRST} tasks and b on all of its own.", "",
            "## Table 1: success rate", ""]
@@ -218,6 +220,11 @@ def write_report(out_dir: Path = RESULTS_DIR) -> tuple[Path, Path]:
     summary.write_text(json.dumps(rows, indent=1))
     report = out_dir / "REPORT.md"
     figures = plot_report(rows, out_dir)
-    text = render_report(rows) + "\n## Plots\n\n" + "\n".join(f"![{p.stem}]({p.name})" for p in figures) + "\n"
+    runs_dir = out_dir.resolve() / "runs"
+    try:
+        shown = str(runs_dir.relative_to(Path.cwd().resolve()))
+    except ValueError:  # outside the working directory: the absolute path
+        shown = str(runs_dir)
+    text = render_report(rows, shown) + "\n## Plots\n\n" + "\n".join(f"![{p.stem}]({p.name})" for p in figures) + "\n"
     report.write_text(text)
     return summary, report
