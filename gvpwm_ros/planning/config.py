@@ -207,9 +207,10 @@ def tuned_config(env: str, horizon: int) -> GVPWMConfig:
     against 31/50 in 25 s; T=50 27/50 in 25 s, against 17/50 in 75 s. A planner seed alone moves a 50-task
     Push-T count by about 3, so at T=25 the gain is the time. Wall's model holds up over the whole horizon (50/50
     at T = 25 and 50 with the whole-horizon ranking), so Wall keeps the paper's refinement.
-    These Push-T figures are on world model v2 (checkpoints/pusht_wm_v2.pt), on which the preset was fitted; the
-    default since session 9, v3 (a predictor trained on the planner's own rollouts as well), gives T=25 39/50
-    (seed 1: 37/50) with the same preset."""
+    These Push-T figures are on world model v2 (checkpoints/pusht_wm_v2.pt), on which the preset was fitted. With
+    the same preset, v3 (a predictor trained on the planner's own rollouts as well) gives T=25 39/50 (seed 1:
+    37/50), and v4, the default since session 12 (v3's recipe on 6,000 episodes), 39, 41 and 40 of 50 on three
+    planner seeds and T=50 33/50."""
     config = paper_config(env, horizon)
     config = dataclasses.replace(config, alignment="mse", lambda_v=1000.0, I_alm=10, O_alm=10, gamma=2.8)
     if env == "pusht":
