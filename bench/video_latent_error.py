@@ -9,11 +9,15 @@ and goal, kept sharp by every source):
   - the visual latent MSE to the oracle's latent of the same frame, and that MSE in units of one model step of
     oracle motion (the mean MSE between consecutive oracle latents): how many steps of motion the source's shift
     amounts to in the space the planner's video loss measures.
+With `--runs SOURCE=RUN.jsonl` (repeatable; several runs of a source are averaged per task), it also asks whether
+a source's per-task error explains that run's failures: the success rate on the tasks whose median error (of the
+first pose entry: the agent, or Wall's dot) is below the set's median against those above it, and the Pearson r.
 The oracle row is the probe's own error, the floor of the other rows. The corruptions edit the states they render,
 so their rows mix the intended edit with the encoder's error; the blur rows are the encoder's error alone (the
 blurred frames show the expert's motion).
 
-    python bench/video_latent_error.py --tasks 50 --out results/bench/video_latent_error.json
+    python bench/video_latent_error.py --tasks 50 --out results/bench/video_latent_error.json \
+        --runs mb10=results/eval/runs/pusht_T25_gvpwm_mb10_tuned.jsonl
 """
 
 from __future__ import annotations
@@ -34,6 +38,32 @@ from gvpwm_ros.video.sources import SOURCES, make_video_plan
 CHECKPOINTS = Path(__file__).resolve().parents[1] / "gvpwm_ros" / "checkpoints"
 
 
+def correlate(spec: str, task_ids: list[str], per_task: dict[str, list[float]]) -> dict:
+    """Success of a run's tasks against its source's per-task median error: split at the median, and Pearson r."""
+    source, sep, paths = spec.partition("=")
+    if not sep or source not in per_task:
+        raise ValueError(f"--runs wants SOURCE=RUN.jsonl[,RUN.jsonl] with SOURCE one of {', '.join(per_task)}, "
+                         f"got {spec!r}")
+    wins: dict[str, list[float]] = {}
+    for path in paths.split(","):
+        for line in Path(path).read_text().splitlines():
+            record = json.loads(line)
+            wins.setdefault(record["task_id"], []).append(float(record["success"]))
+    keep = [i for i, t in enumerate(task_ids) if t in wins]
+    if len(keep) < 4:
+        raise ValueError(f"{paths}: only {len(keep)} of the {len(task_ids)} tasks have records")
+    err = np.array([per_task[source][i] for i in keep])
+    success = np.array([np.mean(wins[task_ids[i]]) for i in keep])
+    low = err <= np.median(err)
+    out = {"source": source, "runs": paths.split(","), "tasks": len(keep),
+           "median_error": round(float(np.median(err)), 2),
+           "success_error_below_median": round(float(success[low].mean()), 3),
+           "success_error_above_median": round(float(success[~low].mean()), 3),
+           "pearson_r": round(float(np.corrcoef(err, success)[0, 1]), 3) if success.std() > 0 else None}
+    print("  ".join(f"{key} {val}" for key, val in out.items() if key != "runs"), flush=True)
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--env", default="pusht", choices=("pusht", "wall"))
@@ -42,6 +72,8 @@ def main() -> None:
     parser.add_argument("--sources", nargs="+", default=None, help="default: every source of the env")
     parser.add_argument("--world-model", default=None, help="default: the shipped checkpoint of the env")
     parser.add_argument("--probe", default=None, help="default: the shipped probe of the env")
+    parser.add_argument("--runs", action="append", default=[], metavar="SOURCE=RUN.jsonl",
+                        help="eval run records to correlate with the source's per-task error (repeatable)")
     parser.add_argument("--out", help="JSON file for the figures")
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -68,9 +100,12 @@ def main() -> None:
                 per_source[source]["mse"].append(float((z[1:-1] - oracle[1:-1]).pow(2).mean()))
     states = np.concatenate(true_states)
     step = float(np.mean(step_mse))
-    rows = []
+    rows, per_task = [], {}
     for source in sources:
         errors = pose_errors(args.env, np.concatenate(per_source[source]["pose"]), states)
+        first = next(iter(errors))
+        per_task[source] = [float(np.median(pose_errors(args.env, pose, s)[first]))
+                            for pose, s in zip(per_source[source]["pose"], true_states)]
         mse = float(np.mean(per_source[source]["mse"]))
         row = {"source": source, "latent_mse_to_oracle": round(mse, 5), "in_model_steps": round(mse / step, 2)}
         for name, v in errors.items():
@@ -79,11 +114,13 @@ def main() -> None:
         rows.append(row)
         print("  ".join(f"{key} {val}" for key, val in row.items()), flush=True)
     print(f"one model step of oracle motion: latent MSE {step:.5f}")
+    correlations = [correlate(spec, [t.task_id for t in tasks], per_task) for spec in args.runs]
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(json.dumps({
             "env": args.env, "horizon": args.horizon, "tasks": [t.task_id for t in tasks],
-            "world_model": str(wm_path), "one_step_latent_mse": round(step, 5), "rows": rows}, indent=1))
+            "world_model": str(wm_path), "one_step_latent_mse": round(step, 5), "rows": rows,
+            "correlations": correlations, "per_task_median_error": per_task}, indent=1))
         print(f"wrote {args.out}")
 
 
