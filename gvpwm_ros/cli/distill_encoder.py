@@ -1,0 +1,33 @@
+"""`gvpwm distill-encoder`: make a world model's encoder robust to motion blur (world_model/blur_robust.py)."""
+
+from __future__ import annotations
+
+import argparse
+
+HELP = "fine-tune a world model's encoder so motion-blurred video frames encode as their sharp frames do"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--checkpoint", required=True, help="teacher world model (.pt): its encoder is distilled")
+    parser.add_argument("--data", required=True, nargs="+", metavar="DIR", help="training dataset folder(s)")
+    parser.add_argument("--val", required=True, help="validation dataset folder (val split)")
+    parser.add_argument("--out", required=True, help="run folder: model.pt and log.jsonl")
+    parser.add_argument("--minutes", type=float, default=15.0, help="wall-clock budget (default 15)")
+    parser.add_argument("--max-window", type=int, default=12, help="largest blur window drawn, env steps (default 12)")
+    parser.add_argument("--sharp-fraction", type=float, default=0.25,
+                        help="share of sharp frames in each batch (default 0.25)")
+    parser.add_argument("--episodes", type=int, default=200, help="training episodes loaded (default 200)")
+    parser.add_argument("--lr", type=float, default=3e-4, help="peak learning rate (default 3e-4)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
+
+
+def main(args: argparse.Namespace) -> int:
+    from gvpwm_ros.world_model.blur_robust import BlurDistillConfig, distill
+
+    cfg = BlurDistillConfig(checkpoint=args.checkpoint, data=args.data, val=args.val, out=args.out,
+                            minutes=args.minutes, max_window=args.max_window, sharp_fraction=args.sharp_fraction,
+                            episodes=args.episodes, lr=args.lr, seed=args.seed, threads=args.threads)
+    ckpt = distill(cfg)
+    print(f"checkpoint: {ckpt}")
+    return 0

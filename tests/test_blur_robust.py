@@ -1,0 +1,107 @@
+"""The blur-robust encoder: its training windows are the video sources' MB-k, and distillation makes blurred
+frames encode closer to their sharp frames while leaving the rest of the world model as it was."""
+
+import copy
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from gvpwm_ros.data.collect import CollectConfig, collect
+from gvpwm_ros.video.blur import motion_blur
+from gvpwm_ros.world_model.blur_robust import (BlurDistillConfig, FrameWindows, distill, distill_loss,
+                                                validate)
+from gvpwm_ros.world_model.config import WorldModelConfig
+from gvpwm_ros.world_model.model import WorldModel, load_checkpoint, save_checkpoint
+
+torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    root = tmp_path_factory.mktemp("blur")
+    for split in ("train", "val"):
+        collect(CollectConfig(env="pusht", split=split, episodes=2, steps=60, workers=1, resolution=32),
+                root / split, progress=False)
+    torch.manual_seed(0)
+    cfg = WorldModelConfig(resolution=32, keypoints=4, encoder_channels=16, hidden=32, layers=1,
+                           action_stats={"action_mean": [0.0, 0.0], "action_std": [1.0, 1.0]})
+    teacher = WorldModel(cfg)
+    with torch.no_grad():  # peaked heatmaps: keypoints that follow the image, as a trained encoder's do
+        teacher.encoder.log_temperature.fill_(3.0)
+    save_checkpoint(teacher, root / "teacher.pt", {"note": "teacher"})
+    return root
+
+
+def test_windows_are_the_video_sources_motion_blur(setup):
+    windows = FrameWindows([str(setup / "train")], episodes=2)
+    assert len(windows.lengths) == 2 and windows.obs.shape[1:] == (32, 32, 3)
+    start, length = int(windows.starts[1]), int(windows.lengths[1])
+    episode = windows.obs[start : start + length]
+    for k in (1, 3, 10):
+        x, centres = windows.sample(np.random.default_rng(3), 40, 12, 0.0, k=k)
+        blurred = motion_blur(episode, k, keep_endpoints=False)
+        for frame, c in zip(x, centres):
+            if start <= c < start + length:
+                assert np.array_equal(frame, blurred[c - start])
+    x, centres = windows.sample(np.random.default_rng(0), 200, 12, 0.5)
+    sharp = np.array([np.array_equal(f, windows.obs[c]) for f, c in zip(x, centres)])
+    assert 0.35 < sharp.mean() < 0.75  # the sharp share, plus a few static windows that blur to themselves
+
+
+def test_distill_brings_blurred_latents_to_the_sharp_ones_and_keeps_the_rest(setup):
+    # Validated on its own training episodes: two tiny episodes teach the fit, not generalisation.
+    cfg = BlurDistillConfig(checkpoint=str(setup / "teacher.pt"), data=[str(setup / "train")],
+                            val=str(setup / "train"), out=str(setup / "run"), minutes=5.0, max_steps=120,
+                            lr=1e-4, batch=16, val_windows=100, eval_every=40)
+    ckpt = distill(cfg)
+    teacher, _ = load_checkpoint(setup / "teacher.pt")
+    student, meta = load_checkpoint(ckpt)
+    info = meta["blur_distill"]
+    assert info["steps"] == 120 and "blur" in meta["note"]
+    after, before = info["val_after"], info["val_before"]
+    assert before["mb10"]["student"] == pytest.approx(before["mb10"]["teacher"])  # starts as the teacher
+    assert after["mb10"]["student"] < 0.85 * after["mb10"]["teacher"]  # measured 0.73
+    assert after["mb1"]["teacher"] == 0.0
+    for name in ("predictor", "decoder"):
+        for a, b in zip(getattr(teacher, name).state_dict().values(), getattr(student, name).state_dict().values()):
+            assert torch.equal(a, b)
+    assert any(not torch.equal(a, b) for a, b in zip(teacher.encoder.state_dict().values(),
+                                                      student.encoder.state_dict().values()))
+    again = validate(student.encoder.eval(), teacher, FrameWindows([str(setup / "train")], 50), cfg)
+    assert again["mb10"]["student"] == pytest.approx(after["mb10"]["student"], rel=1e-5)
+    log = [json.loads(x) for x in (setup / "run" / "log.jsonl").read_text().splitlines()]
+    assert len(log) == 120 and "val" in log[39] and np.isfinite([r["loss"] for r in log]).all()
+
+
+def test_distill_loss_pairs_blurred_inputs_with_sharp_targets(setup):
+    teacher, _ = load_checkpoint(setup / "teacher.pt")
+    windows = FrameWindows([str(setup / "train")], episodes=2)
+    x, centres = windows.sample(np.random.default_rng(0), 16, 12, 0.0, k=10)
+    assert distill_loss(teacher.encoder, teacher, windows.obs[centres], windows.obs[centres]).item() == 0.0
+    student = copy.deepcopy(teacher.encoder).train().requires_grad_(True)
+    opt = torch.optim.Adam(student.parameters(), lr=1e-4)
+    first = distill_loss(student, teacher, x, windows.obs[centres])
+    assert first.item() > 0.0  # a blurred frame encodes elsewhere than its sharp one
+    for _ in range(60):
+        loss = distill_loss(student, teacher, x, windows.obs[centres])
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    assert loss.item() < 0.2 * first.item()  # one batch is fitted (measured 0.08)
+
+
+@pytest.mark.parametrize("bad", [{"data": []}, {"max_window": 1}, {"sharp_fraction": 1.0}, {"minutes": 0},
+                                 {"max_steps": -1}, {"batch": 0}])
+def test_config_rejects_bad_values(bad):
+    kwargs = {"checkpoint": "x.pt", "data": ["d"], "val": "v", "out": "o", **bad}
+    with pytest.raises(ValueError, match="BlurDistillConfig"):
+        BlurDistillConfig(**kwargs)
+
+
+def test_missing_checkpoint_is_a_clear_error(setup, tmp_path):
+    cfg = BlurDistillConfig(checkpoint=str(tmp_path / "none.pt"), data=[str(setup / "train")],
+                            val=str(setup / "val"), out=str(tmp_path / "run"), max_steps=1)
+    with pytest.raises(FileNotFoundError, match="none.pt"):
+        distill(cfg)
