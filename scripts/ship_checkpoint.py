@@ -5,7 +5,8 @@
         --probe results/wm/pusht_probe.pt --command "gvpwm data collect ..." --command "gvpwm train ..."
 
 A variant beside the default (`--name pusht_wm_dagger1_pose2`) is planned with via `--world-model` and keeps the default's
-probe when it shares its encoder (`gvpwm train --encoder-from`): pass `--bench` figures instead of a wm-eval.
+probe when it shares its encoder (`gvpwm train --encoder-from`) or distils it (`gvpwm distill-encoder`): pass
+`--bench` figures instead of a wm-eval.
 """
 
 from __future__ import annotations
@@ -21,6 +22,29 @@ import torch
 
 ROOT = Path(__file__).resolve().parent.parent
 MAX_BYTES = 20 * 1024 * 1024
+
+
+def dataset_entry(folder: str) -> dict:
+    meta = json.loads((Path(folder) / "meta.json").read_text())
+    if "episodes" not in meta:
+        raise SystemExit(f"{folder}: the collection did not finish (no episode counts in meta.json)")
+    return {"path": folder, "split": meta["collect"]["split"], "episodes": meta["episodes"], "collect": meta["collect"]}
+
+
+def collect_datasets(train: dict) -> dict:
+    """The training run's dataset folders as manifest entries (their meta.json files must be on this machine)."""
+    datasets = {}
+    folders = train["config"]["data"]
+    folders = [folders] if isinstance(folders, str) else folders  # several training folders since session 10
+    for key, folder in [("data" if i == 0 else f"data_{i}", f) for i, f in enumerate(folders)] + [
+            ("val", train["config"]["val"])]:
+        datasets[key] = dataset_entry(folder)
+    extra = train["config"].get("extra_data") or []
+    for i, folder in enumerate([extra] if isinstance(extra, str) else extra):  # a string before several were allowed
+        entry = dataset_entry(folder)
+        datasets[f"extra_{i}"] = {"path": folder, "episodes": entry["episodes"], "collect": entry["collect"],
+                                  "fraction_of_each_batch": train["config"]["extra_fraction"]}
+    return datasets
 
 
 def main() -> None:
@@ -49,19 +73,14 @@ def main() -> None:
         shutil.copyfile(args.probe, out / f"{name.replace('_wm', '_probe')}.pt")
     payload = torch.load(ckpt, weights_only=True)
     train = payload["meta"].get("train", {})
-    datasets = {}
-    folders = train["config"]["data"]
-    folders = [folders] if isinstance(folders, str) else folders  # several training folders since session 10
-    for key, folder in [("data" if i == 0 else f"data_{i}", f) for i, f in enumerate(folders)] + [
-            ("val", train["config"]["val"])]:
-        meta = json.loads((Path(folder) / "meta.json").read_text())
-        datasets[key] = {"path": folder, "split": meta["collect"]["split"],
-                         "episodes": meta["episodes"], "collect": meta["collect"]}
-    extra = train["config"].get("extra_data") or []
-    for i, folder in enumerate([extra] if isinstance(extra, str) else extra):  # a string before several were allowed
-        meta = json.loads((Path(folder) / "meta.json").read_text())
-        datasets[f"extra_{i}"] = {"path": folder, "episodes": meta["episodes"], "collect": meta["collect"],
-                                  "fraction_of_each_batch": train["config"]["extra_fraction"]}
+    distilled = payload["meta"].get("blur_distill")
+    teacher_manifest = Path(distilled["config"]["checkpoint"]).with_suffix(".json") if distilled else None
+    if teacher_manifest is not None and teacher_manifest.exists():
+        # A distilled encoder on a shipped teacher: the predictor's data are the teacher's (its manifest says
+        # which; the folders need not be on this machine), the distillation's are listed under blur_distill.
+        datasets = json.loads(teacher_manifest.read_text())["data"]
+    else:
+        datasets = collect_datasets(train)
     encoder_train = train
     if train.get("encoder_from"):  # stage 1 ran in another run: its figures come from that checkpoint
         encoder_train = torch.load(train["encoder_from"], weights_only=True)["meta"].get("train", {})
@@ -81,6 +100,12 @@ def main() -> None:
                      "train_config": train.get("config"),
                      "machine": f"{platform.machine()}, 2 CPU cores, no GPU", "torch": torch.__version__},
     }
+    if distilled:  # gvpwm distill-encoder: the teacher's predictor with a fine-tuned encoder
+        manifest["blur_distill"] = {"teacher": distilled["config"]["checkpoint"], "steps": distilled["steps"],
+                                    "data": {f: dataset_entry(f) for f in
+                                             distilled["config"]["data"] + [distilled["config"]["val"]]},
+                                    "config": distilled["config"], "val_before": distilled["val_before"],
+                                    "val_after": distilled["val_after"]}
     if args.eval:
         result = json.loads(args.eval.read_text())
         manifest["wm_eval"] = {k: result[k] for k in ("frozen_probe", "rollout", "windows", "heldout_frames",

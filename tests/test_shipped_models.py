@@ -20,10 +20,12 @@ def fresh_expert_frames(env: str, episodes: int = 4, steps: int = 150) -> list[d
     return [rollout_episode(env, FRESH_SEEDS + i, steps, expert_fraction=1.0, resolution=64) for i in range(episodes)]
 
 
-@pytest.mark.parametrize("name", ["pusht_wm", "wall_wm", "pusht_wm_v2", "pusht_wm_v3", "pusht_wm_dagger1_pose2"])
+@pytest.mark.parametrize("name", ["pusht_wm", "wall_wm", "pusht_wm_v2", "pusht_wm_v3", "pusht_wm_dagger1_pose2",
+                                  "pusht_wm_v4_blur"])
 def test_shipped_world_model_matches_its_manifest(name):
-    """Each shipped world model on fresh expert episodes, against its wm-eval figures; a variant trained on the
-    default's frozen encoder (no wm-eval of its own) against the default's, and its encoder must be the default's."""
+    """Each shipped world model on fresh expert episodes, against its wm-eval figures; a variant without a wm-eval
+    of its own against the default's, with the default's encoder (trained on it frozen) or, for a distilled
+    encoder (gvpwm distill-encoder), the default's predictor and decoder."""
     torch.set_num_threads(1)
     env = name.split("_")[0]
     manifest = json.loads((CKPT / f"{name}.json").read_text())
@@ -33,8 +35,11 @@ def test_shipped_world_model_matches_its_manifest(name):
     if "wm_eval" not in manifest:
         default = json.loads((CKPT / f"{env}_wm.json").read_text())
         base, _ = load_checkpoint(CKPT / default["checkpoint"])
-        assert all(torch.equal(a, b) for a, b in zip(model.encoder.state_dict().values(),
-                                                      base.encoder.state_dict().values()))
+        # A distilled encoder keeps its teacher's predictor and decoder; any other variant, the default's encoder.
+        shared = ("predictor", "decoder") if "blur_distill" in manifest else ("encoder",)
+        for part in shared:
+            assert all(torch.equal(a, b) for a, b in zip(getattr(model, part).state_dict().values(),
+                                                          getattr(base, part).state_dict().values())), part
         manifest = {**manifest, "wm_eval": default["wm_eval"]}
     probe = load_probe(CKPT / manifest["probe"])
     assert (CKPT / manifest["checkpoint"]).stat().st_size <= 20 * 1024 * 1024

@@ -61,8 +61,9 @@ class BlurDistillConfig:
     episodes: int = 200
     """Training episodes loaded (whole shards, first ones first): frames for windows, ~0.25 GB per 50 episodes."""
     val_episodes: int = 50
-    val_windows: int = 2000
-    eval_every: int = 200
+    val_windows: int = 1000
+    eval_every: int = 1000
+    """Steps between validations (each encodes 2 x val_windows frames per window size: ~10 s at the defaults)."""
     seed: int = 0
     threads: int = 2
     windows: tuple[int, ...] = field(default=(1, 3, 5, 10))
@@ -131,15 +132,17 @@ def distill_loss(student: torch.nn.Module, teacher: WorldModel, blurred: np.ndar
 
 
 @torch.no_grad()
-def validate(student: torch.nn.Module, teacher: WorldModel, val: FrameWindows, cfg: BlurDistillConfig) -> dict:
-    """Latent MSE to the teacher's sharp-frame latent per window size, for the student and the teacher itself."""
+def validate(student: torch.nn.Module, teacher: WorldModel, val: FrameWindows, cfg: BlurDistillConfig,
+             with_teacher: bool = True) -> dict:
+    """Latent MSE to the teacher's sharp-frame latent per window size, for the student (and the teacher itself)."""
     out = {}
     for k in cfg.windows:
         rng = np.random.default_rng(cfg.seed + 1000 + k)  # the same windows at every evaluation
         x, centres = val.sample(rng, cfg.val_windows, cfg.max_window, 0.0, k=k)
         target = teacher.encode_visual(torch.from_numpy(val.obs[centres]))
-        out[f"mb{k}"] = {"student": float((_encode(student, x) - target).pow(2).mean()),
-                         "teacher": float((teacher.encode_visual(torch.from_numpy(x)) - target).pow(2).mean())}
+        out[f"mb{k}"] = {"student": float((_encode(student, x) - target).pow(2).mean())}
+        if with_teacher:
+            out[f"mb{k}"]["teacher"] = float((teacher.encode_visual(torch.from_numpy(x)) - target).pow(2).mean())
     return out
 
 
@@ -159,7 +162,7 @@ def distill(cfg: BlurDistillConfig) -> Path:
     before = validate(student.eval(), teacher, val, cfg)
     student.train()
     budget, start, step = cfg.minutes * 60.0, time.perf_counter(), 0
-    bar = tqdm(total=int(budget), desc="distill encoder", unit="s")
+    bar = tqdm(total=int(budget), desc="distill encoder (seconds)", unit="s")
     while (spent := time.perf_counter() - start) < budget and not (cfg.max_steps and step >= cfg.max_steps):
         # Cosine over the wall-clock budget (shared cores change the step speed), or over max_steps if capped.
         # A linear warm-up first: Adam's first steps are full-size whatever the gradient, and the student starts
@@ -175,9 +178,9 @@ def distill(cfg: BlurDistillConfig) -> Path:
         step += 1
         record = {"step": step, "seconds": round(spent, 1), "loss": loss.item()}
         if step % cfg.eval_every == 0:
-            record["val"] = validate(student.eval(), teacher, val, cfg)
+            record["val"] = validate(student.eval(), teacher, val, cfg, with_teacher=False)
             student.train()
-            bar.set_postfix(mb10=f"{record['val'].get('mb10', {}).get('student', float('nan')):.2e}")
+            bar.set_postfix(step=step, mb10=f"{record['val'].get('mb10', {}).get('student', float('nan')):.2e}")
         with log_path.open("a") as f:
             f.write(json.dumps(record) + "\n")
         bar.update(int(time.perf_counter() - start) - bar.n)
