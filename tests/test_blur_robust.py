@@ -100,6 +100,14 @@ def test_config_rejects_bad_values(bad):
         BlurDistillConfig(**kwargs)
 
 
+def test_data_of_another_env_is_a_clear_error(setup, tmp_path):
+    collect(CollectConfig(env="wall", split="train", episodes=1, steps=20, workers=1, resolution=32),
+            tmp_path / "wall", progress=False)
+    with pytest.raises(ValueError, match="wall data, but the world model is a pusht model"):
+        FrameWindows([str(tmp_path / "wall")], episodes=1, env="pusht")
+    assert len(FrameWindows([str(tmp_path / "wall")], episodes=1).lengths) == 1  # no env given: not checked
+
+
 def test_missing_checkpoint_is_a_clear_error(setup, tmp_path):
     cfg = BlurDistillConfig(checkpoint=str(tmp_path / "none.pt"), data=[str(setup / "train")],
                             val=str(setup / "val"), out=str(tmp_path / "run"), max_steps=1)

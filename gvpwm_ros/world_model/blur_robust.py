@@ -86,11 +86,13 @@ class BlurDistillConfig:
 class FrameWindows:
     """Episodes' env-step frames in memory, and centred temporal means over them (the MB-k of video.blur)."""
 
-    def __init__(self, folders: list[str], episodes: int) -> None:
+    def __init__(self, folders: list[str], episodes: int, env: str | None = None) -> None:
         obs, starts, lengths = [], [], []
         offset = 0
         for folder in folders:
             meta = load_dataset(folder, with_obs=False).meta
+            if env is not None and meta.get("env") != env:
+                raise ValueError(f"{folder} holds {meta.get('env')} data, but the world model is a {env} model")
             for name in meta["shards"]:
                 if len(lengths) >= episodes:
                     break
@@ -156,7 +158,8 @@ def distill(cfg: BlurDistillConfig) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     log_path = out / "log.jsonl"
     log_path.write_text("")
-    train, val = FrameWindows(cfg.data, cfg.episodes), FrameWindows([cfg.val], cfg.val_episodes)
+    env = meta.get("train", {}).get("config", {}).get("env")  # None for a checkpoint without a training record
+    train, val = FrameWindows(cfg.data, cfg.episodes, env), FrameWindows([cfg.val], cfg.val_episodes, env)
     student = copy.deepcopy(teacher.encoder).train().requires_grad_(True)
     opt = torch.optim.Adam(student.parameters(), lr=cfg.lr)
     before = validate(student.eval(), teacher, val, cfg)
