@@ -376,6 +376,26 @@ def test_short_refine_horizon_tracks_the_solved_plan_and_keeps_the_tail():
     torch.testing.assert_close(planner._refine(sub, Z, actions)[0], full._refine(sub, Z, actions)[0])
 
 
+def test_top_k_refinement_executes_the_mean_of_the_k_best_heads():
+    model, sub, Z, actions, _ = tiny_problem()
+    picks = {}
+    for k in (1, 4):
+        planner = GVPWMPlanner(model, GVPWMConfig(C=32, refine_horizon=1, refine_topk=k))
+        planner.W, planner.generator = 2, torch.Generator().manual_seed(0)
+        planner.low, planner.high = model.action_low, model.action_high
+        picks[k] = planner._refine(sub, Z, actions)
+    # The same 32 heads as in the short-horizon test: rank them by hand, average the best 4.
+    noise = torch.randn((31, 1, 2), generator=torch.Generator().manual_seed(0))
+    heads = torch.cat([actions[None, :1], (actions[:1] + 0.3 ** 0.5 * noise).clamp(model.action_low, model.action_high)])
+    z1 = rollout(model, sub.z_hist, sub.a_hist, heads)[:, 0, :2].detach()
+    order = (z1 - Z[0, :2]).pow(2).mean(-1).argsort()
+    torch.testing.assert_close(picks[1][0][:1], heads[order[0]])
+    torch.testing.assert_close(picks[4][0][:1], heads[order[:4]].mean(0))
+    torch.testing.assert_close(picks[4][0][1:], actions[1:])  # the tail stays A*'s
+    assert picks[4][1]["refine_index"] == picks[1][1]["refine_index"] == int(order[0])
+    assert picks[4][1]["refine_topk"] == 4
+
+
 def test_runs_are_deterministic():
     model = pointmass()
     runs = [run_episode(GVPWMPlanner(model, FAST), model, [0, 0, 3], [1, 1], T=3,
@@ -417,7 +437,8 @@ def test_execute_k_steps_per_solve():
                                           ("C", 0), ("sigma2", -0.3), ("action_param", "sigmoid"),
                                           ("alignment", "l1"), ("adam_betas", (0.9, 1.5)),
                                           ("action_limit", 0.0), ("refine_cost", "video"),
-                                          ("refine_horizon", 0), ("refine_horizon", 2.5)])
+                                          ("refine_horizon", 0), ("refine_horizon", 2.5),
+                                          ("refine_topk", 0), ("refine_topk", 2.5), ("refine_topk", 501)])
 def test_bad_config_values_raise_naming_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         GVPWMConfig(**{field: value})

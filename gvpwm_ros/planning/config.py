@@ -95,6 +95,10 @@ class GVPWMConfig:
     goal-directed and close to feasible), and only their first h actions are perturbed (A*'s tail is kept). The
     point: the world model's open-loop error grows with the rollout length, and a long rollout's lowest terminal
     cost of C noisy candidates is often the one that exploits that error."""
+    refine_topk: int = 1
+    """k: the refined head is the mean of the k lowest-cost candidates' heads; 1: the lowest-cost candidate itself
+    (the paper). The lowest of C noisy model costs is partly the candidate whose noise the model misjudges most in
+    its favour; the mean of the best k keeps the direction they share and averages their noise away."""
 
     # Ablation switches (Appendix B).
     video_init: bool = True
@@ -130,13 +134,15 @@ class GVPWMConfig:
 
     def __post_init__(self) -> None:
         _check_non_negative(self, "lambda_v", "lambda_g", "lambda_r", "random_init_std")
-        _check_positive(self, "I_alm", "O_alm", "rho_0", "lr", "K", "C", "sigma2")
+        _check_positive(self, "I_alm", "O_alm", "rho_0", "lr", "K", "C", "sigma2", "refine_topk")
         if self.refine_horizon is not None and not (isinstance(self.refine_horizon, int) and self.refine_horizon > 0):
             raise ValueError(f"GVPWMConfig.refine_horizon must be a positive int or None, got {self.refine_horizon!r}")
         _check_action_limit(self)
-        for name in ("I_alm", "O_alm", "K", "C"):
+        for name in ("I_alm", "O_alm", "K", "C", "refine_topk"):
             if not isinstance(getattr(self, name), int):
                 raise ValueError(f"GVPWMConfig.{name} must be an int, got {getattr(self, name)!r}")
+        if self.refine_topk > self.C:
+            raise ValueError(f"GVPWMConfig.refine_topk = {self.refine_topk} exceeds the C = {self.C} candidates")
         if not self.gamma >= 1.0:
             raise ValueError(f"GVPWMConfig.gamma must be >= 1 (a growing penalty), got {self.gamma!r}")
         if not self.rho_max >= self.rho_0:

@@ -325,6 +325,10 @@ class GVPWMPlanner(Planner):
             if cfg.video_loss and cfg.lambda_v > 0 and z.shape[1] > 1:
                 costs += cfg.lambda_v * video_cost(z[:, :-1], sub.video_target[: h - 1], cfg.alignment)
         best = int(costs.argmin())
-        refined = torch.cat([heads[best], actions[h:]])
+        if cfg.refine_topk == 1:
+            head = heads[best]
+        else:  # the mean of the k best heads (inside the bounds: a mean of points in the box)
+            head = heads[torch.topk(costs, cfg.refine_topk, largest=False).indices].mean(0)
+        refined = torch.cat([head, actions[h:]])
         return refined, {"refine_index": best, "refine_cost": float(costs[best]), "refine_cost_astar": float(costs[0]),
-                         "refine_horizon": h}
+                         "refine_horizon": h, "refine_topk": cfg.refine_topk}
