@@ -39,6 +39,7 @@ def test_two_task_end_to_end_eval_and_report(tmp_path, wm_path):
         assert r["plan_s"] > 0 and 0.0 <= r["coverage"] <= 1.0 and r["method"] == "gvpwm"
         assert r["code"] == code_version()  # the code that made it
         assert r["models"] == {"world_model": hashlib.sha256(open(wm_path, "rb").read()).hexdigest()[:16]}
+        assert r["machine"]["gflops"] > 0 and r["machine"]["threads"] == 1  # the speed it planned at
     # Resumable: a second run adds nothing.
     run_eval(spec, tmp_path, workers=1, progress=False)
     assert len(load_records(path)) == 2
@@ -65,6 +66,7 @@ def test_two_task_end_to_end_eval_and_report(tmp_path, wm_path):
     # ... and the checkpoint its planner loaded.
     assert all(r["models"] == [f"world_model {records[0]['models']['world_model']}"] for r in rows)
     assert records[0]["models"]["world_model"] in text
+    assert all(r["worker_gflops_median"] > 0 for r in rows) and "worker GFLOP/s" in text
 
 
 def test_model_version_names_the_checkpoint_each_method_loads(wm_path):

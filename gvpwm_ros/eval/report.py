@@ -49,6 +49,9 @@ def summarise(out_dir: Path = RESULTS_DIR) -> list[dict]:
         row["code_commits"] = sorted({c["commit"][:10] for c in stamps if c.get("commit")})
         models = {f"{k} {v}" for r in rs for k, v in (r.get("models") or {}).items()}  # runner.model_version
         row["models"] = sorted(models)
+        speeds = [r["machine"]["gflops"] for r in rs if r.get("machine")]  # eval.machine, absent on older runs
+        if speeds:
+            row["worker_gflops_median"] = round(float(np.median(speeds)), 1)
         if any(c.get("dirty") for c in stamps):
             row["episodes_uncommitted_code"] = sum(bool(c.get("dirty")) for c in stamps)
         if env == "pusht":
@@ -144,13 +147,17 @@ def render_report(rows: list[dict], runs_dir: str = "results/eval/runs") -> str:
         out += ["## Code versions", "",
                 "The commit each run's episodes were made with (runs from before records were stamped carry none; "
                 "results/eval/COMMANDS.md says which code made them). Episodes made with uncommitted changes in "
-                "gvpwm_ros/ are counted: such a run may not reproduce from its commit. The last column names the checkpoint "
-                "the planner loaded (runs from before checkpoints were stamped carry none).", ""]
+                "gvpwm_ros/ are counted: such a run may not reproduce from its commit. The checkpoint column names the "
+                "checkpoint the planner loaded (runs from before checkpoints were stamped carry none). The last "
+                "column is the median speed of the run's workers at their start (gvpwm_ros/eval/machine.py: a "
+                "one-thread 500 x 512 x 512 product, about 85 GFLOP/s alone on an idle machine here; runs from "
+                "before session 14 carry none). Planning times compare only between runs at similar speeds.", ""]
         body = [[r["env"], str(r["horizon"]), _display(r["method"], _preset(r)), r["source"],
                  str(r.get("severity", "")), r.get("tag", ""), str(r["episodes"]), ", ".join(r["code_commits"]),
-                 str(r.get("episodes_uncommitted_code", 0)), ", ".join(r["models"])] for r in stamped]
+                 str(r.get("episodes_uncommitted_code", 0)), ", ".join(r["models"]),
+                 str(r.get("worker_gflops_median", ""))] for r in stamped]
         out += [_table(["env", "T", "method", "source", "severity", "tag", "episodes", "commits",
-                        "episodes with uncommitted code", "checkpoint sha256 (first 16)"], body), ""]
+                        "episodes with uncommitted code", "checkpoint sha256 (first 16)", "worker GFLOP/s"], body), ""]
     return "\n".join(out)
 
 

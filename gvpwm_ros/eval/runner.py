@@ -94,6 +94,7 @@ def _init_worker(spec_dict: dict) -> None:
     torch.set_num_threads(1)
     os.environ["OMP_NUM_THREADS"] = "1"
     from gvpwm_ros.data.tasks import load_taskset
+    from gvpwm_ros.eval.machine import measure_speed
     from gvpwm_ros.planning.factory import make_planner
 
     spec = EvalSpec(**spec_dict)
@@ -103,6 +104,7 @@ def _init_worker(spec_dict: dict) -> None:
     _WORKER["planner"] = make_planner(spec.method, spec.env, spec.horizon, world_model=spec.world_model,
                                       idm=spec.idm, ablation=spec.ablation, overrides=spec.overrides or None,
                                       preset=spec.preset)
+    _WORKER["machine"] = measure_speed()  # the workers start together, so each times itself beside the others
 
 
 def _run_one(task_id: str) -> dict:
@@ -111,7 +113,8 @@ def _run_one(task_id: str) -> dict:
     spec: EvalSpec = _WORKER["spec"]
     record = run_episode(_WORKER["tasks"][task_id], _WORKER["planner"], spec.source, spec.resolution,
                          severity=spec.severity, method=spec.label)
-    record.update(setting=spec.name, ablation=spec.ablation, tag=spec.tag, preset=spec.preset)
+    record.update(setting=spec.name, ablation=spec.ablation, tag=spec.tag, preset=spec.preset,
+                  machine=_WORKER["machine"])
     return record
 
 
