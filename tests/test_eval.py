@@ -40,6 +40,7 @@ def test_two_task_end_to_end_eval_and_report(tmp_path, wm_path):
         assert r["code"] == code_version()  # the code that made it
         assert r["models"] == {"world_model": hashlib.sha256(open(wm_path, "rb").read()).hexdigest()[:16]}
         assert r["machine"]["gflops"] > 0 and r["machine"]["threads"] == 1  # the speed it planned at
+        assert r["machine"]["episode_steal"] is None or 0.0 <= r["machine"]["episode_steal"] <= 1.0
     # Resumable: a second run adds nothing.
     run_eval(spec, tmp_path, workers=1, progress=False)
     assert len(load_records(path)) == 2

@@ -5,7 +5,9 @@ hypervisor can take a third of the CPU time ("steal"). Session 14 measured one p
 one thread, at 89 GFLOP/s alone but 49 GFLOP/s in each of two processes side by side. Each of those processes
 would be planning at about half the usual speed. So each eval worker times that product when it starts, next to
 the other workers doing the same. It also reads, from /proc/stat, the share of the CPU time the host took away
-meanwhile. A plan_s figure can then be read against the speed it was measured at.
+meanwhile. Steal comes and goes within a run (0 to 22 % in consecutive 10-second windows, session 14), so the
+runner also records each episode's steal share. A plan_s figure can then be read against the speed it was
+measured at.
 """
 
 from __future__ import annotations

@@ -52,6 +52,9 @@ def summarise(out_dir: Path = RESULTS_DIR) -> list[dict]:
         speeds = [r["machine"]["gflops"] for r in rs if r.get("machine")]  # eval.machine, absent on older runs
         if speeds:
             row["worker_gflops_median"] = round(float(np.median(speeds)), 1)
+        steals = [r["machine"]["episode_steal"] for r in rs if (r.get("machine") or {}).get("episode_steal") is not None]
+        if steals:
+            row["episode_steal_mean"] = round(float(np.mean(steals)), 3)
         if any(c.get("dirty") for c in stamps):
             row["episodes_uncommitted_code"] = sum(bool(c.get("dirty")) for c in stamps)
         if env == "pusht":
@@ -149,15 +152,17 @@ def render_report(rows: list[dict], runs_dir: str = "results/eval/runs") -> str:
                 "results/eval/COMMANDS.md says which code made them). Episodes made with uncommitted changes in "
                 "gvpwm_ros/ are counted: such a run may not reproduce from its commit. The checkpoint column names the "
                 "checkpoint the planner loaded (runs from before checkpoints were stamped carry none). The last "
-                "column is the median speed of the run's workers at their start (gvpwm_ros/eval/machine.py: a "
-                "one-thread 500 x 512 x 512 product, about 85 GFLOP/s alone on an idle machine here; runs from "
-                "before session 14 carry none). Planning times compare only between runs at similar speeds.", ""]
+                "two columns are the median speed of the run's workers at their start (gvpwm_ros/eval/machine.py: "
+                "a one-thread 500 x 512 x 512 product, about 85 GFLOP/s alone on an idle machine here) and the "
+                "mean share of the CPU time the host took (steal) during its episodes; runs from before session "
+                "14 carry neither. Planning times compare only between runs at similar speeds and steal.", ""]
         body = [[r["env"], str(r["horizon"]), _display(r["method"], _preset(r)), r["source"],
                  str(r.get("severity", "")), r.get("tag", ""), str(r["episodes"]), ", ".join(r["code_commits"]),
                  str(r.get("episodes_uncommitted_code", 0)), ", ".join(r["models"]),
-                 str(r.get("worker_gflops_median", ""))] for r in stamped]
+                 str(r.get("worker_gflops_median", "")), str(r.get("episode_steal_mean", ""))] for r in stamped]
         out += [_table(["env", "T", "method", "source", "severity", "tag", "episodes", "commits",
-                        "episodes with uncommitted code", "checkpoint sha256 (first 16)", "worker GFLOP/s"], body), ""]
+                        "episodes with uncommitted code", "checkpoint sha256 (first 16)", "worker GFLOP/s",
+                        "steal"], body), ""]
     return "\n".join(out)
 
 

@@ -110,11 +110,15 @@ def _init_worker(spec_dict: dict) -> None:
 def _run_one(task_id: str) -> dict:
     from gvpwm_ros.eval.episode import run_episode
 
+    from gvpwm_ros.eval.machine import cpu_jiffies, steal_share
+
     spec: EvalSpec = _WORKER["spec"]
+    before = cpu_jiffies()
     record = run_episode(_WORKER["tasks"][task_id], _WORKER["planner"], spec.source, spec.resolution,
                          severity=spec.severity, method=spec.label)
-    record.update(setting=spec.name, ablation=spec.ablation, tag=spec.tag, preset=spec.preset,
-                  machine=_WORKER["machine"])
+    # The host's steal can come and go within a run: the share over this episode says how its plan_s was slowed.
+    machine = {**_WORKER["machine"], "episode_steal": steal_share(before, cpu_jiffies())}
+    record.update(setting=spec.name, ablation=spec.ablation, tag=spec.tag, preset=spec.preset, machine=machine)
     return record
 
 
