@@ -20,27 +20,35 @@ def fresh_expert_frames(env: str, episodes: int = 4, steps: int = 150) -> list[d
     return [rollout_episode(env, FRESH_SEEDS + i, steps, expert_fraction=1.0, resolution=64) for i in range(episodes)]
 
 
-@pytest.mark.parametrize("name", ["pusht_wm", "wall_wm", "pusht_wm_v2", "pusht_wm_v3", "pusht_wm_dagger1_pose2",
-                                  "pusht_wm_v4_blur"])
+def _same(model, base, part: str) -> bool:
+    return all(torch.equal(a, b) for a, b in zip(getattr(model, part).state_dict().values(),
+                                                 getattr(base, part).state_dict().values()))
+
+
+@pytest.mark.parametrize("name", ["pusht_wm", "wall_wm", "pusht_wm_v2", "pusht_wm_v3", "pusht_wm_v4",
+                                  "pusht_wm_dagger1_pose2"])
 def test_shipped_world_model_matches_its_manifest(name):
-    """Each shipped world model on fresh expert episodes, against its wm-eval figures; a variant without a wm-eval
-    of its own against the default's, with the default's encoder (trained on it frozen) or, for a distilled
-    encoder (gvpwm distill-encoder), the default's predictor and decoder."""
+    """Each shipped world model on fresh expert episodes, against its wm-eval figures. A distilled encoder (gvpwm
+    distill-encoder) keeps its teacher's predictor and decoder. A variant without a wm-eval of its own is held to
+    the figures of the model whose encoder it was trained on frozen: the default's, or the default's teacher
+    where the default's encoder is distilled."""
     torch.set_num_threads(1)
     env = name.split("_")[0]
     manifest = json.loads((CKPT / f"{name}.json").read_text())
     path = CKPT / manifest["checkpoint"]
     assert hashlib.sha256(path.read_bytes()).hexdigest() == manifest["sha256"]
     model, _ = load_checkpoint(path)
+    if "blur_distill" in manifest:
+        teacher, _ = load_checkpoint(CKPT / Path(manifest["blur_distill"]["teacher"]).name)
+        assert _same(model, teacher, "predictor") and _same(model, teacher, "decoder")
+        assert not _same(model, teacher, "encoder")
     if "wm_eval" not in manifest:
         default = json.loads((CKPT / f"{env}_wm.json").read_text())
-        base, _ = load_checkpoint(CKPT / default["checkpoint"])
-        # A distilled encoder keeps its teacher's predictor and decoder; any other variant, the default's encoder.
-        shared = ("predictor", "decoder") if "blur_distill" in manifest else ("encoder",)
-        for part in shared:
-            assert all(torch.equal(a, b) for a, b in zip(getattr(model, part).state_dict().values(),
-                                                          getattr(base, part).state_dict().values())), part
-        manifest = {**manifest, "wm_eval": default["wm_eval"]}
+        ref_name = Path(default["blur_distill"]["teacher"]).stem if "blur_distill" in default else f"{env}_wm"
+        reference = json.loads((CKPT / f"{ref_name}.json").read_text())
+        base, _ = load_checkpoint(CKPT / reference["checkpoint"])
+        assert _same(model, base, "encoder")
+        manifest = {**manifest, "wm_eval": reference["wm_eval"]}
     probe = load_probe(CKPT / manifest["probe"])
     assert (CKPT / manifest["checkpoint"]).stat().st_size <= 20 * 1024 * 1024
     eps = fresh_expert_frames(env)
