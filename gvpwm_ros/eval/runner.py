@@ -109,7 +109,6 @@ def _init_worker(spec_dict: dict) -> None:
 
 def _run_one(task_id: str) -> dict:
     from gvpwm_ros.eval.episode import run_episode
-
     from gvpwm_ros.eval.machine import cpu_jiffies, steal_share
 
     spec: EvalSpec = _WORKER["spec"]
