@@ -153,7 +153,7 @@ def render_report(rows: list[dict], runs_dir: str = "results/eval/runs") -> str:
                 "gvpwm_ros/ are counted: such a run may not reproduce from its commit. The checkpoint column names the "
                 "checkpoint the planner loaded (runs from before checkpoints were stamped carry none). The last "
                 "two columns are the median speed of the run's workers at their start (gvpwm_ros/eval/machine.py: "
-                "a one-thread 500 x 512 x 512 product, about 85 GFLOP/s alone on an idle machine here) and the "
+                "a one-thread 500 x 512 x 512 product; 49 to 124 GFLOP/s seen here) and the "
                 "mean share of the CPU time the host took (steal) during its episodes; runs from before session "
                 "14 carry neither. Planning times compare only between runs at similar speeds and steal.", ""]
         body = [[r["env"], str(r["horizon"]), _display(r["method"], _preset(r)), r["source"],
