@@ -82,7 +82,7 @@ def main() -> None:
     for name in archive:
         for suffix in (".jsonl", ".spec.json"):
             shutil.move(args.runs / f"{name}{suffix}", dest / f"{name}{suffix}")
-    origin = dest.relative_to(args.archive.parent) if args.archive.parent in dest.parents else dest
+    origin = f"{args.archive.name}/runs"  # as the archive names it: results/eval/<archive>/runs
     for name, spec in promote:
         new = EvalSpec(**spec).name
         records = read_records(dest / f"{name}.jsonl")

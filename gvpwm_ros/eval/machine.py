@@ -15,8 +15,6 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-import torch
-
 BATCH, WIDTH = 500, 512  # the refinement's candidates x the predictor's hidden width (world_model/predictor.py)
 PROC_STAT = Path("/proc/stat")
 
@@ -41,10 +39,11 @@ def steal_share(before: tuple[int, int] | None, after: tuple[int, int] | None) -
     return round((after[1] - before[1]) / (after[0] - before[0]), 3)
 
 
-@torch.no_grad()
 def measure_speed(seconds: float = 0.5) -> dict:
     """GFLOP/s of a (500 x 512) @ (512 x 512) product on the current torch threads for about `seconds`, and the
     machine's steal share meanwhile. Eval workers run one thread each, as they plan."""
+    import torch  # here, so that the runner reads /proc/stat without importing torch
+
     generator = torch.Generator().manual_seed(0)
     x = torch.randn(BATCH, WIDTH, generator=generator)
     w = torch.randn(WIDTH, WIDTH, generator=generator)

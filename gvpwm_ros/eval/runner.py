@@ -17,6 +17,8 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from gvpwm_ros.eval.machine import cpu_jiffies, measure_speed, steal_share
+
 RESULTS_DIR = Path("results/eval")
 
 
@@ -94,7 +96,6 @@ def _init_worker(spec_dict: dict) -> None:
     torch.set_num_threads(1)
     os.environ["OMP_NUM_THREADS"] = "1"
     from gvpwm_ros.data.tasks import load_taskset
-    from gvpwm_ros.eval.machine import measure_speed
     from gvpwm_ros.planning.factory import make_planner
 
     spec = EvalSpec(**spec_dict)
@@ -109,7 +110,6 @@ def _init_worker(spec_dict: dict) -> None:
 
 def _run_one(task_id: str) -> dict:
     from gvpwm_ros.eval.episode import run_episode
-    from gvpwm_ros.eval.machine import cpu_jiffies, steal_share
 
     spec: EvalSpec = _WORKER["spec"]
     before = cpu_jiffies()

@@ -158,7 +158,7 @@ def distill(cfg: BlurDistillConfig) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     log_path = out / "log.jsonl"
     log_path.write_text("")
-    env = meta.get("train", {}).get("config", {}).get("env")  # None for a checkpoint without a training record
+    env = teacher.cfg.env  # the model's own config says which env's frames it encodes
     train, val = FrameWindows(cfg.data, cfg.episodes, env), FrameWindows([cfg.val], cfg.val_episodes, env)
     student = copy.deepcopy(teacher.encoder).train().requires_grad_(True)
     opt = torch.optim.Adam(student.parameters(), lr=cfg.lr)
