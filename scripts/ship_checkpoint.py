@@ -97,6 +97,8 @@ def main() -> None:
                      "ae_seconds": round(encoder_train.get("ae_seconds", 0), 1), "ae_steps": encoder_train.get("ae_step"),
                      "predictor_seconds": round(train.get("predictor_seconds", 0), 1),
                      "predictor_step_of_best_val": train.get("predictor_step"), "best_val": train.get("best_val"),
+                     "predictor_steps_run": train.get("predictor_steps_run"),
+                     "predictor_seconds_run": train.get("predictor_seconds_run"),
                      "train_config": train.get("config"),
                      "machine": f"{platform.machine()}, 2 CPU cores, no GPU", "torch": torch.__version__},
     }

@@ -84,3 +84,25 @@ def test_help_imports_neither_torch_nor_rclpy():
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == "[]"
+
+
+def test_step_budgets_reach_the_training_configs(monkeypatch, tmp_path):
+    """--predictor-steps / --ae-steps (train) and --max-steps (distill-encoder) end up in the configs that run."""
+    import gvpwm_ros.world_model.blur_robust as blur_robust
+    import gvpwm_ros.world_model.plots as plots
+    import gvpwm_ros.world_model.train as train_module
+    from gvpwm_ros.cli import distill_encoder, train
+
+    seen = {}
+    monkeypatch.setattr(train_module, "train", lambda cfg: seen.setdefault("train", cfg) and tmp_path / "model.pt")
+    monkeypatch.setattr(plots, "plot_run", lambda out, val: [])
+    monkeypatch.setattr(blur_robust, "distill", lambda cfg: seen.setdefault("distill", cfg) and tmp_path / "model.pt")
+    for module, argv in ((train, ["--env", "pusht", "--data", "d", "--val", "v", "--out", "o",
+                                  "--predictor-steps", "12150", "--ae-steps", "30"]),
+                         (distill_encoder, ["--checkpoint", "c.pt", "--data", "d", "--val", "v", "--out", "o",
+                                            "--minutes", "600", "--max-steps", "900"])):
+        parser = argparse.ArgumentParser()
+        module.add_arguments(parser)
+        assert module.main(parser.parse_args(argv)) == 0
+    assert (seen["train"].predictor_steps, seen["train"].ae_steps) == (12150, 30)
+    assert (seen["distill"].max_steps, seen["distill"].minutes) == (900, 600.0)

@@ -164,6 +164,16 @@ def test_tiny_training_run_end_to_end(tmp_path):
         dataclasses.replace(mixed, extra_fraction=1.0)
     assert mixed.extra_data == [str(tmp_path / "extra")]  # one folder as a string, or a list (one per round)
 
+    # A step budget: exactly that many predictor steps, however fast the machine (a tiny time budget is ignored).
+    stepped = dataclasses.replace(again, out=str(tmp_path / "stepped"), predictor_minutes=1e-6, predictor_steps=7)
+    _, meta3 = load_checkpoint(train(stepped))
+    logs = [json.loads(x) for x in (tmp_path / "stepped" / "log.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in logs if r["stage"] == "predictor"] == [7]
+    assert meta3["train"]["predictor_steps_run"] == 7 and meta3["train"]["predictor_step"] == 7
+    for bad in (-1, 2.5, True):
+        with pytest.raises(ValueError, match="predictor_steps"):
+            dataclasses.replace(stepped, predictor_steps=bad)
+
     # Several training folders with disjoint episodes (collect --first-episode): all their windows are used.
     collect(CollectConfig(env="pusht", split="train", episodes=1, first_episode=2, steps=80, workers=1,
                           resolution=32), tmp_path / "train_more", progress=False)
@@ -273,7 +283,7 @@ def test_latent_table_encodes_only_the_frames_asked_for(tmp_path):
 
 
 def test_learning_rate_follows_the_wall_clock_budget():
-    from gvpwm_ros.world_model.train import _cosine
+    from gvpwm_ros.world_model.train import Budget, _cosine
 
     assert _cosine(0, 0.0, 1e-3) == pytest.approx(1e-5)  # warm-up
     assert _cosine(5000, 0.0, 1e-3) == pytest.approx(1e-3)
@@ -281,6 +291,9 @@ def test_learning_rate_follows_the_wall_clock_budget():
     assert _cosine(49, 0.5, 1e-3) == pytest.approx(5e-4)  # still warming up: the budget does not matter yet
     # However many steps fit, the rate reaches 0 only when the budget is spent.
     assert _cosine(10**6, 0.9, 1e-3) > 0 and _cosine(200, 1.0, 1e-3) == pytest.approx(0.0, abs=1e-12)
+    # A step budget ignores time; a time budget ignores steps.
+    assert Budget(60.0, 1000).progress(250, 1e9) == 0.25 and not Budget(60.0, 1000).done(999, 1e9)
+    assert Budget(60.0, 0).progress(10**9, 30.0) == 0.5 and Budget(60.0, 0).done(1, 60.0)
 
 
 def test_pose_map_is_a_least_squares_fit_and_weighs_the_rollout_loss():

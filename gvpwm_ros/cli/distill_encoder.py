@@ -13,6 +13,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--val", required=True, help="validation dataset folder (val split)")
     parser.add_argument("--out", required=True, help="run folder: model.pt and log.jsonl")
     parser.add_argument("--minutes", type=float, default=15.0, help="wall-clock budget (default 15)")
+    parser.add_argument("--max-steps", type=int, default=0,
+                        help="stop after this many steps and decay the learning rate over them (with a --minutes "
+                             "large enough, the same run on a machine of any speed; default 0: no cap)")
     parser.add_argument("--max-window", type=int, default=12, help="largest blur window drawn, env steps (default 12)")
     parser.add_argument("--sharp-fraction", type=float, default=0.25,
                         help="share of sharp frames in each batch (default 0.25)")
@@ -26,7 +29,7 @@ def main(args: argparse.Namespace) -> int:
     from gvpwm_ros.world_model.blur_robust import BlurDistillConfig, distill
 
     cfg = BlurDistillConfig(checkpoint=args.checkpoint, data=args.data, val=args.val, out=args.out,
-                            minutes=args.minutes, max_window=args.max_window, sharp_fraction=args.sharp_fraction,
+                            minutes=args.minutes, max_steps=args.max_steps, max_window=args.max_window, sharp_fraction=args.sharp_fraction,
                             episodes=args.episodes, lr=args.lr, seed=args.seed, threads=args.threads)
     ckpt = distill(cfg)
     print(f"checkpoint: {ckpt}")

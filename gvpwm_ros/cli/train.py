@@ -16,6 +16,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="run folder: model.pt, log.jsonl, plots (resumes if present)")
     parser.add_argument("--ae-minutes", type=float, default=30.0, help="stage 1 wall-clock budget (default 30)")
     parser.add_argument("--predictor-minutes", type=float, default=40.0, help="stage 2 budget (default 40)")
+    parser.add_argument("--ae-steps", type=int, default=0,
+                        help="stage 1 step budget instead of --ae-minutes (default 0: the wall-clock budget)")
+    parser.add_argument("--predictor-steps", type=int, default=0,
+                        help="stage 2 step budget instead of --predictor-minutes: the same training on a machine "
+                             "of any speed (default 0: the wall-clock budget)")
     parser.add_argument("--pose-weight", type=float, default=1.0,
                         help="stage 1 weight of the privileged pose target (linear head on the keypoints, "
                              "world_model/pose_head.py); 0 = reconstruction only (default 1)")
@@ -46,7 +51,8 @@ def main(args: argparse.Namespace) -> int:
     except json.JSONDecodeError as exc:
         raise ValueError(f"--model must be a JSON object: {exc}") from exc
     cfg = TrainConfig(env=args.env, data=args.data, val=args.val, out=args.out, seed=args.seed,
-                      ae_minutes=args.ae_minutes, pose_weight=args.pose_weight, predictor_minutes=args.predictor_minutes, threads=args.threads,
+                      ae_minutes=args.ae_minutes, pose_weight=args.pose_weight, predictor_minutes=args.predictor_minutes,
+                      ae_steps=args.ae_steps, predictor_steps=args.predictor_steps, threads=args.threads,
                       bf16=not args.no_bf16, model=overrides, encoder_from=args.encoder_from,
                       window_stride=args.window_stride, extra_data=args.extra_data,
                       extra_fraction=args.extra_fraction, pose_loss_weight=args.pose_loss_weight)

@@ -40,9 +40,14 @@ class TrainConfig:
     """Run folder: checkpoints, log.jsonl, plots."""
     seed: int = 0
     ae_minutes: float = 30.0
-    """Wall-clock budget of stage 1 (autoencoder)."""
+    """Wall-clock budget of stage 1 (autoencoder), unless ae_steps is set."""
     predictor_minutes: float = 40.0
-    """Wall-clock budget of stage 2 (predictor)."""
+    """Wall-clock budget of stage 2 (predictor), unless predictor_steps is set."""
+    ae_steps: int = 0
+    predictor_steps: int = 0
+    """Step budgets of the two stages; 0 (the default) leaves each stage to its wall-clock budget. A step budget
+    trains the same model on a machine of any speed (a host taking half the CPU halves the steps a wall-clock budget
+    gets): use it to repeat a run, e.g. the 12,150 predictor steps v4 reached in its 40 minutes."""
     ae_batch: int = 128
     ae_lr: float = 1e-3
     predictor_batch: int = 256
@@ -94,6 +99,10 @@ class TrainConfig:
             self.extra_data = [self.extra_data] if self.extra_data else []
         if not self.pose_loss_weight >= 0.0:
             raise ValueError(f"pose_loss_weight must be >= 0, got {self.pose_loss_weight}")
+        for name in ("ae_steps", "predictor_steps"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+                raise ValueError(f"{name} must be an int >= 0 (0: the wall-clock budget), got {value!r}")
         if not 0.0 < self.extra_fraction < 1.0:
             raise ValueError(f"extra_fraction must be in (0, 1), got {self.extra_fraction}")
 
@@ -107,11 +116,33 @@ class Logger:
             f.write(json.dumps(record) + "\n")
 
 
-def _cosine(step: int, progress: float, lr: float, warmup: int = 100) -> float:
-    """Linear warm-up over `warmup` steps, then cosine decay over the wall-clock budget (progress = spent / budget).
+class Budget:
+    """A stage's budget: `steps` optimizer steps when > 0, else `seconds` of its own compute time.
 
-    Time, not a step count estimated from the first steps: when the cores are shared for part of a run, the steps'
-    speed changes, and a step-count schedule ended at lr 0 with a third of the budget left (v3 predictor, first try)."""
+    `progress` drives the learning-rate schedule. Under a wall-clock budget it is time spent, not a step count
+    estimated from the first steps: when the cores are shared for part of a run the steps' speed changes, and a
+    step-count estimate ended at lr 0 with a third of the budget left (v3 predictor, first try)."""
+
+    def __init__(self, seconds: float, steps: int) -> None:
+        self.seconds, self.steps = seconds, steps
+
+    def progress(self, step: int, spent: float) -> float:
+        return step / self.steps if self.steps else spent / self.seconds
+
+    def done(self, step: int, spent: float) -> bool:
+        return self.progress(step, spent) >= 1.0
+
+    def bar(self, desc: str, step: int, spent: float) -> tqdm:
+        if self.steps:
+            return tqdm(total=self.steps, initial=step, desc=desc, unit="step")
+        return tqdm(total=int(self.seconds), initial=int(spent), desc=desc, unit="s")
+
+    def advance(self, bar: tqdm, step: int, spent: float) -> None:
+        bar.update((step if self.steps else int(spent)) - bar.n)
+
+
+def _cosine(step: int, progress: float, lr: float, warmup: int = 100) -> float:
+    """Linear warm-up over `warmup` steps, then cosine decay over the budget (progress: Budget.progress)."""
     if step < warmup:
         return lr * (step + 1) / warmup
     return lr * 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))
@@ -119,7 +150,7 @@ def _cosine(step: int, progress: float, lr: float, warmup: int = 100) -> float:
 
 def train_autoencoder(model: WorldModel, data: Dataset, cfg: TrainConfig, log: Logger, ckpt: Path,
                       state: dict) -> None:
-    """Stage 1: reconstruct random frames through the keypoint bottleneck, under a wall-clock budget."""
+    """Stage 1: reconstruct random frames through the keypoint bottleneck, under its budget (Budget)."""
     rng = np.random.default_rng(cfg.seed)
     head = PoseHead(model.cfg.keypoints, frame_pose_targets(data, np.arange(1)).shape[1])
     if "pose_head" in state:
@@ -128,17 +159,17 @@ def train_autoencoder(model: WorldModel, data: Dataset, cfg: TrainConfig, log: L
     opt = torch.optim.AdamW(params + list(head.parameters()), lr=cfg.ae_lr, weight_decay=1e-4)
     if "ae_opt" in state:
         opt.load_state_dict(state["ae_opt"])
-    budget = cfg.ae_minutes * 60
+    budget = Budget(cfg.ae_minutes * 60, cfg.ae_steps)
     spent = state.get("ae_seconds", 0.0)
     step = state.get("ae_step", 0)
-    bar = tqdm(total=int(budget), initial=int(spent), desc="stage 1 autoencoder", unit="s")
+    bar = budget.bar("stage 1 autoencoder", step, spent)
     last_ckpt = time.time()
-    while spent < budget:
+    while not budget.done(step, spent):
         t0 = time.time()
         idx = np.sort(rng.integers(0, len(data.obs), cfg.ae_batch))
         images = to_float_images(torch.from_numpy(data.obs[idx]))
         for g in opt.param_groups:
-            g["lr"] = _cosine(step, spent / budget, cfg.ae_lr)
+            g["lr"] = _cosine(step, budget.progress(step, spent), cfg.ae_lr)
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
             keypoints = model.encoder(images)
             decoded = model.decoder(keypoints)
@@ -152,8 +183,8 @@ def train_autoencoder(model: WorldModel, data: Dataset, cfg: TrainConfig, log: L
         step += 1
         dt = time.time() - t0
         spent += dt
-        bar.update(int(spent) - bar.n)
-        if step % 50 == 0 or spent >= budget:
+        budget.advance(bar, step, spent)
+        if step % 50 == 0 or budget.done(step, spent):
             log(stage="ae", step=step, seconds=round(spent, 1), loss=float(loss.detach()), recon=float(recon.detach()),
                 pose=float(pose.detach()), lr=opt.param_groups[0]["lr"])
             bar.set_postfix(recon=f"{float(recon.detach()):.5f}", pose=f"{float(pose.detach()):.5f}")
@@ -259,18 +290,18 @@ def train_predictor(model: WorldModel, train: Dataset, val: Dataset, cfg: TrainC
     model.predictor.train()
     model.predictor.requires_grad_(True)
     opt = torch.optim.AdamW(model.predictor.parameters(), lr=cfg.predictor_lr, weight_decay=cfg.weight_decay)
-    budget = cfg.predictor_minutes * 60
+    budget = Budget(cfg.predictor_minutes * 60, cfg.predictor_steps)
     spent, step = 0.0, 0
     best = float("inf")
-    bar = tqdm(total=int(budget), desc="stage 2 predictor", unit="s")
-    while spent < budget:
+    bar = budget.bar("stage 2 predictor", step, spent)
+    while not budget.done(step, spent):
         t0 = time.time()
         z, a = batch(train, z_train, starts[rng.integers(0, len(starts), cfg.predictor_batch - n_extra)])
         if extra:
             ze, ae = batch(extra["data"], extra["z"], extra["starts"][rng.integers(0, len(extra["starts"]), n_extra)])
             z, a = torch.cat([z, ze]), torch.cat([a, ae])
         for g in opt.param_groups:
-            g["lr"] = _cosine(step, spent / budget, cfg.predictor_lr)
+            g["lr"] = _cosine(step, budget.progress(step, spent), cfg.predictor_lr)
         loss, _ = rollout_loss(model, z, a, cfg, pose_map)
         opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -278,8 +309,8 @@ def train_predictor(model: WorldModel, train: Dataset, val: Dataset, cfg: TrainC
         opt.step()
         step += 1
         spent += time.time() - t0
-        bar.update(int(spent) - bar.n)
-        if step % 500 == 0 or spent >= budget:
+        budget.advance(bar, step, spent)
+        if step % 500 == 0 or budget.done(step, spent):
             model.predictor.eval()
             with torch.no_grad():
                 vloss, vm = rollout_loss(model, zv, av, cfg, pose_map)
@@ -297,7 +328,7 @@ def train_predictor(model: WorldModel, train: Dataset, val: Dataset, cfg: TrainC
                 save_checkpoint(model, ckpt, {"train": state_for_meta(state, cfg)})
     bar.close()
     model.predictor.eval()
-    add_proprio_readout(ckpt, z_train, log)
+    add_proprio_readout(ckpt, z_train, log, {"predictor_steps_run": step, "predictor_seconds_run": round(spent, 1)})
 
 
 def _extra_windows(model: WorldModel, cfg: TrainConfig, n: int, k: int) -> dict:
@@ -319,9 +350,13 @@ def _extra_windows(model: WorldModel, cfg: TrainConfig, n: int, k: int) -> dict:
             "starts": starts[~held_out], "val": val}
 
 
-def add_proprio_readout(ckpt: Path, z_table: torch.Tensor, log: Logger, max_rows: int = 200_000) -> None:
-    """Fit the proprio readout (model.fit_proprio_readout) on encoded training frames into the best checkpoint."""
+def add_proprio_readout(ckpt: Path, z_table: torch.Tensor, log: Logger, run: dict | None = None,
+                        max_rows: int = 200_000) -> None:
+    """Fit the proprio readout (model.fit_proprio_readout) on encoded training frames into the best checkpoint;
+    `run` (the stage's totals: steps and seconds run) goes into its training record."""
     model, meta = load_checkpoint(ckpt)
+    if run:
+        meta.setdefault("train", {}).update(run)
     rows = torch.isfinite(z_table[:, 0]).nonzero()[:, 0]
     rows = rows[:: max(1, len(rows) // max_rows)]
     V = model.visual_dim
