@@ -22,6 +22,12 @@ def test_training_tasks_are_deterministic_and_never_evaluation_tasks():
     assert np.array_equal(a[0].actions, b[0].actions)
     later = training_tasks(PlannerCollectConfig(episodes=2, horizon=5, first_task=1))  # a later round's new tasks
     assert [t.seed for t in later] == [t.seed for t in a[1:]]
+    # Seeds checked in batches by a pool's map: the same tasks whatever the batch or the order of evaluation.
+    def reversed_map(fn, items):
+        return list(reversed([fn(x) for x in reversed(list(items))]))
+
+    for batch in (1, 2, 7):
+        assert [t.seed for t in training_tasks(cfg, reversed_map, batch=batch)] == [t.seed for t in a]
 
 
 def test_replay_keeps_every_env_step_and_reaches_the_replayed_state():
@@ -54,6 +60,11 @@ def test_collect_planner_writes_a_resumable_dataset(tmp_path):
     with pytest.raises(ValueError, match="other settings"):
         collect_planner(PlannerCollectConfig(episodes=3, horizon=4, method="unipi", workers=1), tmp_path / "p",
                         progress=False)
+    # Two worker processes (tasks found and episodes planned in the pool): the same episodes.
+    pooled = collect_planner(PlannerCollectConfig(episodes=2, horizon=4, method="unipi", shard_size=1, workers=2),
+                             tmp_path / "pooled", progress=False)
+    assert pooled["episodes"] == meta["episodes"]
+    assert np.array_equal(load_dataset(tmp_path / "pooled").obs, data.obs)
 
 
 def test_bad_planner_collect_settings_are_rejected():

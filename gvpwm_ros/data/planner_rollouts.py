@@ -15,12 +15,14 @@ The folder is an ordinary dataset (data/dataset.py) whose episodes have kind "pl
 from __future__ import annotations
 
 import json
+import math
 import os
 import time
 from contextlib import ExitStack
 from dataclasses import asdict, dataclass
 from multiprocessing import get_context
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 from tqdm import tqdm
@@ -78,17 +80,23 @@ class PlannerCollectConfig:
             raise ValueError("shard_size and workers must be positive")
 
 
-def training_tasks(cfg: PlannerCollectConfig) -> list[Task]:
+def _segment(args: tuple) -> Task | None:
+    return expert_segment(*args)
+
+
+def training_tasks(cfg: PlannerCollectConfig, map_fn: Callable = map, batch: int = 32) -> list[Task]:
     """Suitable expert segments first_task .. first_task + episodes - 1, counted from PLANNER_SEED_BASE + 1000 T on
-    (deterministic)."""
+    (deterministic). `map_fn` (a process pool's map) checks `batch` seeds at a time in parallel; the list is the same
+    either way, the first suitable segments in seed order. A later round (first_task 400) checks every seed of the
+    rounds before it too, minutes of expert rollouts that two processes halve."""
+    need = cfg.first_task + cfg.episodes
     tasks: list[Task] = []
     seed = PLANNER_SEED_BASE + 1000 * cfg.horizon
-    while len(tasks) < cfg.first_task + cfg.episodes:
-        task = expert_segment(cfg.env, cfg.horizon, cfg.frameskip, seed)
-        seed += 1
-        if task is not None:
-            tasks.append(task)
-    return tasks[cfg.first_task:]
+    while len(tasks) < need:
+        candidates = [(cfg.env, cfg.horizon, cfg.frameskip, s) for s in range(seed, seed + batch)]
+        seed += batch
+        tasks.extend(task for task in map_fn(_segment, candidates) if task is not None)
+    return tasks[cfg.first_task: need]
 
 
 def replay_episode(task: Task, actions: np.ndarray, resolution: int) -> dict:
@@ -156,17 +164,22 @@ def collect_planner(cfg: PlannerCollectConfig, out: str | Path, progress: bool =
     """Write cfg.episodes planner episodes to `out` (resumable: finished shards are kept), then its meta.json."""
     out = Path(out)
     claim_folder(out, asdict(cfg))
-    tasks = training_tasks(cfg)
-    jobs = [(str(out), shard, tasks[i: i + cfg.shard_size]) for shard, i in enumerate(range(0, len(tasks), cfg.shard_size))]
-    todo = [j for j in jobs if not (out / shard_name(j[1])).exists()]
-    t0 = time.time()
-    bar = tqdm(total=cfg.episodes, initial=cfg.episodes - sum(len(j[2]) for j in todo),
-               desc=f"collect-planner {cfg.env}/{cfg.method}", unit="ep", disable=not progress)
+    shards = range(math.ceil(cfg.episodes / cfg.shard_size))
+    n_todo = sum(not (out / shard_name(i)).exists() for i in shards)
+    parallel = cfg.workers > 1 and n_todo > 1
     solved = done = 0
     with ExitStack() as stack:
-        if cfg.workers > 1 and len(todo) > 1:
-            pool = stack.enter_context(get_context("spawn").Pool(min(cfg.workers, len(todo)), initializer=_init_worker,
+        if parallel:
+            pool = stack.enter_context(get_context("spawn").Pool(min(cfg.workers, n_todo), initializer=_init_worker,
                                                                  initargs=(asdict(cfg),)))
+        tasks = training_tasks(cfg, pool.map if parallel else map)
+        jobs = [(str(out), shard, tasks[i: i + cfg.shard_size])
+                for shard, i in enumerate(range(0, len(tasks), cfg.shard_size))]
+        todo = [j for j in jobs if not (out / shard_name(j[1])).exists()]
+        t0 = time.time()
+        bar = tqdm(total=cfg.episodes, initial=cfg.episodes - sum(len(j[2]) for j in todo),
+                   desc=f"collect-planner {cfg.env}/{cfg.method}", unit="ep", disable=not progress)
+        if parallel:
             results = pool.imap_unordered(_write_shard, todo)
         else:  # in this process, with its thread settings
             _load_planner(cfg)
