@@ -339,3 +339,46 @@ def test_wm_eval_end_to_end_on_tiny_data(tmp_path):
     assert result["rollout"] and all("probe_on_prediction" in r for r in result["rollout"].values())
     with pytest.raises(ValueError, match="same split"):
         evaluate(dataclasses.replace(cfg, train=cfg.heldout), model=small_model())
+
+
+def test_an_interrupted_predictor_run_resumes_to_the_same_model(tmp_path, monkeypatch):
+    """Stage 2 saves what it continues from (weights, Adam, batch stream, clock); a resumed run ends bit-identical to
+    an uninterrupted one, reuses the cached latents, and refuses a resume under other settings."""
+    import gvpwm_ros.world_model.train as train_module
+    from gvpwm_ros.world_model.train import TrainConfig, train
+
+    for split in ("train", "val"):
+        collect(CollectConfig(env="pusht", split=split, episodes=2, steps=80, workers=1, resolution=32),
+                tmp_path / split, progress=False)
+    base = TrainConfig(data=str(tmp_path / "train"), val=str(tmp_path / "val"), ae_steps=3, predictor_steps=12,
+                       ae_batch=16, predictor_batch=16, rollout=3, threads=1, checkpoint_every_s=-1.0,
+                       model={"keypoints": 4, "encoder_channels": 16, "hidden": 32, "layers": 1})
+    whole, _ = load_checkpoint(train(dataclasses.replace(base, out=str(tmp_path / "whole"))))
+
+    real_loss, calls = train_module.rollout_loss, []
+
+    def interrupted(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 7:
+            raise KeyboardInterrupt
+        return real_loss(*args, **kwargs)
+
+    cut = dataclasses.replace(base, out=str(tmp_path / "cut"))
+    monkeypatch.setattr(train_module, "rollout_loss", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        train(cut)
+    monkeypatch.setattr(train_module, "rollout_loss", real_loss)
+    run = tmp_path / "cut"
+    assert (run / "predictor_resume.pt").exists() and (run / "latents.pt").exists()
+    with pytest.raises(ValueError, match="other settings"):
+        train(dataclasses.replace(cut, predictor_lr=1e-3))
+    encoded = []
+    monkeypatch.setattr(train_module, "latent_table", lambda *a, **k: encoded.append(1))
+    # How often it saves may change (threads too, which changes float sums: not bit-identical, so not here).
+    resumed, meta = load_checkpoint(train(dataclasses.replace(cut, checkpoint_every_s=1e9)))
+    assert not encoded and not (run / "predictor_resume.pt").exists()
+    assert all(torch.equal(a, b) for a, b in zip(whole.predictor.state_dict().values(),
+                                                  resumed.predictor.state_dict().values()))
+    logs = [json.loads(x) for x in (run / "log.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in logs if r["stage"] == "predictor_resumed"] == [6]
+    assert meta["train"]["predictor_steps_run"] == 12

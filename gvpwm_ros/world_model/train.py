@@ -4,13 +4,17 @@
    optional privileged target of a linear head on the keypoints (pose_head.py says why);
 2. E_phi frozen: every frame is encoded once, then f_psi learns multi-step rollouts on those latents.
 
-Seeded, resumable from its checkpoint, JSONL logs, periodic checkpoints, tqdm progress, PNG plots at the end.
+Seeded, resumable (stage 1 from its checkpoint; stage 2 from predictor_resume.pt, saved every checkpoint_every_s,
+with the encoded latents cached in latents.pt), JSONL logs, tqdm progress, PNG plots at the end. A wall-clock
+budget resumes with the time it had left; a step budget (predictor_steps) ends bit-identical to an uninterrupted run.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
+import os
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -73,6 +77,7 @@ class TrainConfig:
     """bf16 autocast for the convolutions (about 2x faster on these CPUs)."""
     threads: int = 2
     checkpoint_every_s: float = 300.0
+    """How often each stage saves what a resumed run continues from (stage 2: predictor_resume.pt)."""
     model: dict = field(default_factory=dict)
     """WorldModelConfig overrides (e.g. {"keypoints": 16})."""
     encoder_from: str = ""
@@ -269,8 +274,11 @@ def train_predictor(model: WorldModel, train: Dataset, val: Dataset, cfg: TrainC
     starts = train.window_starts(n, k, stride=cfg.window_stride)
     # Only the frames some window reads are encoded (with window_stride = frameskip, every frameskip-th one).
     used = np.unique(starts[:, None] + k * np.arange(n)[None])
-    z_train = torch.from_numpy(latent_table(model, train, "encode train", bf16=cfg.bf16, frames=used))
-    z_val = torch.from_numpy(latent_table(model, val, "encode val", bf16=cfg.bf16))
+    latents = cached_latents(model, cfg, ckpt.with_name("latents.pt"), {
+        "train": lambda: latent_table(model, train, "encode train", bf16=cfg.bf16, frames=used),
+        "val": lambda: latent_table(model, val, "encode val", bf16=cfg.bf16),
+        "extra": lambda: _extra_latents(model, cfg)})
+    z_train, z_val = latents["train"], latents["val"]
     val_starts = val.window_starts(n, k)[:: 7][:4096]
 
     def batch(data: Dataset, z_all: torch.Tensor, idx: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
@@ -280,7 +288,7 @@ def train_predictor(model: WorldModel, train: Dataset, val: Dataset, cfg: TrainC
         return z_all[frames], model.normalize_actions(raw)
 
     zv, av = batch(val, z_val, val_starts)
-    extra = _extra_windows(model, cfg, n, k) if cfg.extra_data else None
+    extra = _extra_windows(cfg, latents["extra"], n, k) if cfg.extra_data else None
     pose_map = None
     if cfg.pose_loss_weight > 0:  # fitted on the training frames the windows read (the state: training only)
         rows = used[:: max(1, len(used) // 200_000)]
@@ -293,6 +301,19 @@ def train_predictor(model: WorldModel, train: Dataset, val: Dataset, cfg: TrainC
     budget = Budget(cfg.predictor_minutes * 60, cfg.predictor_steps)
     spent, step = 0.0, 0
     best = float("inf")
+    resume = ckpt.with_name("predictor_resume.pt")
+    if resume.exists():  # an interrupted run: continue from its last save, on the same batch stream
+        saved = torch.load(resume, weights_only=False)
+        if _run_settings(saved["config"]) != _run_settings(asdict(cfg)):
+            raise ValueError(f"{resume} belongs to a run with other settings; give a new --out (or delete it)")
+        model.predictor.load_state_dict(saved["predictor"])
+        opt.load_state_dict(saved["opt"])
+        rng.bit_generator.state = saved["rng"]
+        torch.set_rng_state(saved["torch_rng"])
+        step, spent, best = saved["step"], saved["spent"], saved["best"]
+        state.update(saved["state"])
+        log(stage="predictor_resumed", step=step, seconds=round(spent, 1), best_val=best)
+    last_save = time.time()
     bar = budget.bar("stage 2 predictor", step, spent)
     while not budget.done(step, spent):
         t0 = time.time()
@@ -326,17 +347,37 @@ def train_predictor(model: WorldModel, train: Dataset, val: Dataset, cfg: TrainC
                 best = float(vloss)
                 state.update(predictor_step=step, predictor_seconds=spent, best_val=best)
                 save_checkpoint(model, ckpt, {"train": state_for_meta(state, cfg)})
+        if time.time() - last_save > cfg.checkpoint_every_s and not budget.done(step, spent):
+            _atomic_save({"config": asdict(cfg), "predictor": model.predictor.state_dict(), "opt": opt.state_dict(),
+                          "rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state(), "step": step,
+                          "spent": spent, "best": best, "state": {k: v for k, v in state.items()
+                                                                  if k in ("predictor_step", "predictor_seconds",
+                                                                           "best_val")}}, resume)
+            last_save = time.time()
     bar.close()
+    resume.unlink(missing_ok=True)
     model.predictor.eval()
     add_proprio_readout(ckpt, z_train, log, {"predictor_steps_run": step, "predictor_seconds_run": round(spent, 1)})
 
 
-def _extra_windows(model: WorldModel, cfg: TrainConfig, n: int, k: int) -> dict:
-    """cfg.extra_data's latents and window starts; every 10th episode is held out for the val_extra log."""
-    data = concat_datasets([load_dataset(p, with_obs=False) for p in cfg.extra_data])
+def _extra_data(cfg: TrainConfig) -> Dataset:
+    return concat_datasets([load_dataset(p, with_obs=False) for p in cfg.extra_data])
+
+
+def _extra_latents(model: WorldModel, cfg: TrainConfig) -> np.ndarray | None:
+    """cfg.extra_data's latent table (None without extra data), after checking it suits the model."""
+    if not cfg.extra_data:
+        return None
+    data = _extra_data(cfg)
     if data.meta["env"] != cfg.env or data.meta["resolution"] != model.cfg.resolution:
         raise ValueError(f"{cfg.extra_data} holds {data.meta['env']} data at {data.meta['resolution']} px, "
                          f"not {cfg.env} at {model.cfg.resolution} px")
+    return latent_table(model, data, "encode extra", bf16=cfg.bf16)
+
+
+def _extra_windows(cfg: TrainConfig, z: torch.Tensor, n: int, k: int) -> dict:
+    """cfg.extra_data's window starts with its latents `z`; every 10th episode is held out for the val_extra log."""
+    data = _extra_data(cfg)
     starts = data.window_starts(n, k)
     if len(starts) == 0:
         raise ValueError(f"{cfg.extra_data}: no episode is long enough for a {n}-frame window at frame skip {k}")
@@ -346,8 +387,49 @@ def _extra_windows(model: WorldModel, cfg: TrainConfig, n: int, k: int) -> dict:
         val = starts
     else:
         val = starts[held_out]
-    return {"data": data, "z": torch.from_numpy(latent_table(model, data, "encode extra", bf16=cfg.bf16)),
-            "starts": starts[~held_out], "val": val}
+    return {"data": data, "z": z, "starts": starts[~held_out], "val": val}
+
+
+RESUME_IGNORED = ("threads", "checkpoint_every_s")
+"""Settings a resumed run may change: they do not change what is trained."""
+
+
+def _run_settings(config: dict) -> dict:
+    return {k: v for k, v in config.items() if k not in RESUME_IGNORED}
+
+
+def _atomic_save(obj: object, path: Path) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def encoder_fingerprint(model: WorldModel) -> str:
+    """sha256 of the frozen encoder's weights: which encoder a cached latent table came from."""
+    h = hashlib.sha256()
+    for name, tensor in sorted(model.encoder.state_dict().items()):
+        h.update(name.encode())
+        h.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()
+
+
+def cached_latents(model: WorldModel, cfg: TrainConfig, path: Path, tables: dict) -> dict:
+    """The predictor's latent tables (name -> function that encodes it), kept in the run folder: encoding 6,000
+    episodes takes a quarter of an hour here, which a resumed run would otherwise spend again. A cache made by
+    another encoder, other data or other encoding settings is ignored and rewritten."""
+    key = {"encoder": encoder_fingerprint(model), "data": cfg.data, "val": cfg.val, "extra_data": cfg.extra_data,
+           "window_stride": cfg.window_stride, "rollout": cfg.rollout, "bf16": cfg.bf16,
+           "model": {k: v for k, v in model.cfg.to_dict().items() if k not in PREDICTOR_FIELDS}}
+    if path.exists():
+        cached = torch.load(path, weights_only=False)
+        if cached.get("key") == key:
+            return cached["tables"]
+    out = {}
+    for name, encode in tables.items():
+        table = encode()
+        out[name] = None if table is None else torch.from_numpy(table)
+    _atomic_save({"key": key, "tables": out}, path)
+    return out
 
 
 def add_proprio_readout(ckpt: Path, z_table: torch.Tensor, log: Logger, run: dict | None = None,
