@@ -143,3 +143,11 @@ def test_report_table4_keeps_each_presets_ablations_apart():
     assert table4 == ["| no_refinement | 0.05 (n=20) |  |  |", "| GVP-WM | 0.10 (n=20) |  |  |",
                       "| no_refinement tuned | 0.70 (n=20) |  |  |", "| open_loop tuned |  | 0.30 (n=20) |  |",
                       "| GVP-WM tuned | 0.80 (n=20; 0.62 on n=50) |  |  |"]
+
+
+def test_a_missing_checkpoint_fails_before_the_run_leaves_a_spec(tmp_path):
+    spec = EvalSpec(env="pusht", horizon=25, method="mpc_cem", source="none", n=1,
+                    world_model=str(tmp_path / "absent.pt"))
+    with pytest.raises(FileNotFoundError):
+        run_eval(spec, tmp_path, workers=1, progress=False)
+    assert not list((tmp_path / "runs").glob("*"))

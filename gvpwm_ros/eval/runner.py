@@ -165,10 +165,10 @@ def run_eval(spec: EvalSpec, out_dir: Path = RESULTS_DIR, workers: int = 2, prog
             if line.strip():
                 done.add(json.loads(line)["task_id"])
     todo = [t.task_id for t in tasks[: spec.n] if t.task_id not in done]
+    code, models = code_version(), model_version(spec)  # a missing checkpoint fails here, before the spec is written
     (path.with_suffix(".spec.json")).write_text(json.dumps(asdict(spec), indent=1))
     bar = tqdm(total=spec.n, initial=spec.n - len(todo), desc=spec.name, unit="ep", disable=not progress)
     wins = sum(json.loads(x)["success"] for x in path.read_text().splitlines() if x.strip()) if done else 0
-    code, models = code_version(), model_version(spec)
     with path.open("a") as f, ExitStack() as stack:
         if workers > 1 and len(todo) > 1:
             pool = stack.enter_context(get_context("spawn").Pool(workers, initializer=_init_worker,
