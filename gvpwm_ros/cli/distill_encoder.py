@@ -29,7 +29,8 @@ def main(args: argparse.Namespace) -> int:
     from gvpwm_ros.world_model.blur_robust import BlurDistillConfig, distill
 
     cfg = BlurDistillConfig(checkpoint=args.checkpoint, data=args.data, val=args.val, out=args.out,
-                            minutes=args.minutes, max_steps=args.max_steps, max_window=args.max_window, sharp_fraction=args.sharp_fraction,
+                            minutes=args.minutes, max_steps=args.max_steps, max_window=args.max_window,
+                            sharp_fraction=args.sharp_fraction,
                             episodes=args.episodes, lr=args.lr, seed=args.seed, threads=args.threads)
     ckpt = distill(cfg)
     print(f"checkpoint: {ckpt}")

@@ -274,10 +274,12 @@ def train_predictor(model: WorldModel, train: Dataset, val: Dataset, cfg: TrainC
     starts = train.window_starts(n, k, stride=cfg.window_stride)
     # Only the frames some window reads are encoded (with window_stride = frameskip, every frameskip-th one).
     used = np.unique(starts[:, None] + k * np.arange(n)[None])
-    latents = cached_latents(model, cfg, ckpt.with_name("latents.pt"), {
-        "train": lambda: latent_table(model, train, "encode train", bf16=cfg.bf16, frames=used),
-        "val": lambda: latent_table(model, val, "encode val", bf16=cfg.bf16),
-        "extra": lambda: _extra_latents(model, cfg)})
+    extra_data = _extra_data(model, cfg) if cfg.extra_data else None
+    tables = {"train": lambda: latent_table(model, train, "encode train", bf16=cfg.bf16, frames=used),
+              "val": lambda: latent_table(model, val, "encode val", bf16=cfg.bf16)}
+    if extra_data is not None:
+        tables["extra"] = lambda: latent_table(model, extra_data, "encode extra", bf16=cfg.bf16)
+    latents = cached_latents(model, cfg, ckpt.with_name("latents.pt"), tables)
     z_train, z_val = latents["train"], latents["val"]
     val_starts = val.window_starts(n, k)[:: 7][:4096]
 
@@ -288,7 +290,7 @@ def train_predictor(model: WorldModel, train: Dataset, val: Dataset, cfg: TrainC
         return z_all[frames], model.normalize_actions(raw)
 
     zv, av = batch(val, z_val, val_starts)
-    extra = _extra_windows(cfg, latents["extra"], n, k) if cfg.extra_data else None
+    extra = _extra_windows(cfg, extra_data, latents["extra"], n, k) if extra_data is not None else None
     pose_map = None
     if cfg.pose_loss_weight > 0:  # fitted on the training frames the windows read (the state: training only)
         rows = used[:: max(1, len(used) // 200_000)]
@@ -360,24 +362,17 @@ def train_predictor(model: WorldModel, train: Dataset, val: Dataset, cfg: TrainC
     add_proprio_readout(ckpt, z_train, log, {"predictor_steps_run": step, "predictor_seconds_run": round(spent, 1)})
 
 
-def _extra_data(cfg: TrainConfig) -> Dataset:
-    return concat_datasets([load_dataset(p, with_obs=False) for p in cfg.extra_data])
-
-
-def _extra_latents(model: WorldModel, cfg: TrainConfig) -> np.ndarray | None:
-    """cfg.extra_data's latent table (None without extra data), after checking it suits the model."""
-    if not cfg.extra_data:
-        return None
-    data = _extra_data(cfg)
+def _extra_data(model: WorldModel, cfg: TrainConfig) -> Dataset:
+    """cfg.extra_data's folders as one dataset (no frames in memory), after checking they suit the model."""
+    data = concat_datasets([load_dataset(p, with_obs=False) for p in cfg.extra_data])
     if data.meta["env"] != cfg.env or data.meta["resolution"] != model.cfg.resolution:
         raise ValueError(f"{cfg.extra_data} holds {data.meta['env']} data at {data.meta['resolution']} px, "
                          f"not {cfg.env} at {model.cfg.resolution} px")
-    return latent_table(model, data, "encode extra", bf16=cfg.bf16)
+    return data
 
 
-def _extra_windows(cfg: TrainConfig, z: torch.Tensor, n: int, k: int) -> dict:
-    """cfg.extra_data's window starts with its latents `z`; every 10th episode is held out for the val_extra log."""
-    data = _extra_data(cfg)
+def _extra_windows(cfg: TrainConfig, data: Dataset, z: torch.Tensor, n: int, k: int) -> dict:
+    """The extra data's window starts with its latents `z`; every 10th episode is held out for the val_extra log."""
     starts = data.window_starts(n, k)
     if len(starts) == 0:
         raise ValueError(f"{cfg.extra_data}: no episode is long enough for a {n}-frame window at frame skip {k}")
@@ -424,10 +419,7 @@ def cached_latents(model: WorldModel, cfg: TrainConfig, path: Path, tables: dict
         cached = torch.load(path, weights_only=False)
         if cached.get("key") == key:
             return cached["tables"]
-    out = {}
-    for name, encode in tables.items():
-        table = encode()
-        out[name] = None if table is None else torch.from_numpy(table)
+    out = {name: torch.from_numpy(encode()) for name, encode in tables.items()}
     _atomic_save({"key": key, "tables": out}, path)
     return out
 
