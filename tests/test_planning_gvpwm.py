@@ -75,6 +75,43 @@ def test_mse_alignment_and_switched_off_video_loss():
     assert float(off["cost_video"]) == 0.0
 
 
+def test_robust_video_loss_is_the_mse_near_the_video_and_saturates_far_from_it():
+    model, sub, Z, actions, lam = tiny_problem()  # Z[0, :2] = [1, 1] against the video's [3, 0]: errors 4 and 1
+    sub = dataclasses.replace(sub, video_target=video_target(torch.tensor([[3.0, 0.0]]), "mse"))
+    s = 0.5
+    terms = augmented_lagrangian_terms(model, GVPWMConfig(alignment="mse", robust_scale=s), sub, Z, actions, lam, 4.0)
+    assert float(terms["L_vid"]) == pytest.approx((s * np.log(1 + 4 / s) + s * np.log(1 + 1 / s)) / 2)
+    near = dataclasses.replace(sub, video_target=torch.tensor([[1.001, 0.999]]))
+    plain, robust = (float(augmented_lagrangian_terms(model, GVPWMConfig(alignment="mse", robust_scale=r), near, Z,
+                                                      actions, lam, 4.0)["L_vid"]) for r in (None, s))
+    assert robust == pytest.approx(plain, rel=1e-5)
+
+
+def test_robust_video_loss_lets_the_plan_ignore_an_unreachable_frame():
+    """A straight video with one frame drawn off the feasible path (reaching it and coming back needs actions twice
+    the bounds, as with a teleport or an agent drawn through the block): the plain MSE bends the neighbouring frames
+    toward it, the robust loss keeps them on the video. (A frame many steps out of reach, drawn where Z starts,
+    instead saturates the tanh actions toward it in the first low-penalty iterations: no loss undoes that.)"""
+    model = pointmass()
+    T, goal = 4, np.array([1.0, 1.0])
+    path = [goal * i / T for i in range(T + 1)]
+    shown = list(path)
+    shown[2] = np.array([1.5, -1.0])  # 2.5 and 3.5 largest steps from frames 1 and 3
+    problem = PlanningProblem(frame(visual(goal)), T, frames([visual(p) for p in shown]))
+    cfg = dataclasses.replace(FAST, alignment="mse", lambda_v=10.0, lambda_g=0.1, lambda_r=0.005, refine=False)
+    sim = ToySim(model, [0, 0, 3])
+    off = {}
+    for scale in (None, 0.05):
+        planner = GVPWMPlanner(model, dataclasses.replace(cfg, robust_scale=scale))
+        planner.reset(problem)
+        planner.plan(sim.history(), 0)
+        with torch.no_grad():
+            z_hist, a_hist = encode_history(model, sim.history(), "cpu", torch.float32)
+            plan = rollout(model, z_hist, a_hist, planner.solution["actions"][None])[0, :, :2].numpy()
+        off[scale] = max(np.abs(plan[0] - path[1]).max(), np.abs(plan[2] - path[3]).max())
+    assert off[0.05] < 0.15 and off[None] > 0.4, off  # measured: 0.07 and 0.58
+
+
 def test_costs_compare_the_proprio_position_when_the_targets_carry_it():
     model, sub, Z, actions, lam = tiny_problem()  # latent [x, y | p]; Z[-1] = [2, 1, .5], Z[0] = [1, 1, 0]
     sub = dataclasses.replace(sub, video_target=torch.tensor([[3.0, 0.0, 2.0]]), z_goal=torch.tensor([2.0, 3.0, 1.5]))
@@ -136,6 +173,7 @@ def test_constraints_use_the_right_history_windows():
 
 
 @pytest.mark.parametrize("cfg", [GVPWMConfig(), GVPWMConfig(alignment="mse"), GVPWMConfig(video_loss=False),
+                                 GVPWMConfig(alignment="mse", robust_scale=0.3),
                                  GVPWMConfig(lambda_v=3.0, lambda_g=0.5, lambda_r=0.2)])
 @pytest.mark.parametrize("n", [1, 4])
 @pytest.mark.parametrize("W", [3, 4])  # the costs compare the visual part (3), or visual + proprio position (4)
@@ -438,10 +476,17 @@ def test_execute_k_steps_per_solve():
                                           ("alignment", "l1"), ("adam_betas", (0.9, 1.5)),
                                           ("action_limit", 0.0), ("refine_cost", "video"),
                                           ("refine_horizon", 0), ("refine_horizon", 2.5),
-                                          ("refine_topk", 0), ("refine_topk", 2.5), ("refine_topk", 501)])
+                                          ("refine_topk", 0), ("refine_topk", 2.5), ("refine_topk", 501),
+                                          ("robust_scale", 0.0), ("robust_scale", "big")])
 def test_bad_config_values_raise_naming_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         GVPWMConfig(**{field: value})
+
+
+def test_robust_scale_needs_the_mse_alignment():
+    with pytest.raises(ValueError, match="robust_scale applies to alignment='mse' only"):
+        GVPWMConfig(robust_scale=0.01)  # the default alignment is cosine
+    GVPWMConfig(alignment="mse", robust_scale=0.01)
 
 
 def test_paper_config_per_setting():

@@ -123,6 +123,13 @@ class GVPWMConfig:
     alignment: str = "cosine"
     """L_vid: "cosine" (||phi(z) - phi(z_vid)||^2 with phi(z) = z / ||z||: scale invariant) or "mse" (the mean
     squared error over the visual entries)."""
+    robust_scale: float | None = None
+    """s: a robust video loss (MSE alignment only). Each latent entry's squared error e to its video target (a
+    keypoint's x or y, in [-1, 1] image coordinates) enters L_vid as s * log(1 + e / s) instead of e (Cauchy): the
+    same near the video, while an entry the dynamics keep far from it (an agent drawn through the block, a
+    teleported agent) pulls with a force that falls off as 1 / distance past sqrt(s). So a plan's infeasible parts
+    stop dragging the solve while its feasible parts still guide it. None: the plain MSE. s = 0.006 puts the knee
+    at about 20 Push-T units (sqrt(s) = 0.078 of the [-1, 1] range)."""
 
     align_proprio: bool = False
     """Also compare the latent's proprio position (Push-T: the agent; Wall: the dot) in L_vid and L_goal, read from
@@ -152,6 +159,12 @@ class GVPWMConfig:
         _check_choice(self, "action_param", ACTION_PARAMS)
         _check_choice(self, "refine_cost", REFINE_COSTS)
         _check_choice(self, "alignment", ALIGNMENTS)
+        if self.robust_scale is not None:
+            if not (isinstance(self.robust_scale, (int, float)) and self.robust_scale > 0):
+                raise ValueError(f"GVPWMConfig.robust_scale must be > 0 or None, got {self.robust_scale!r}")
+            if self.alignment != "mse":
+                raise ValueError("GVPWMConfig.robust_scale applies to alignment='mse' only (the cosine loss "
+                                 f"compares unit vectors), got alignment={self.alignment!r}")
 
     @property
     def uses_video(self) -> bool:

@@ -49,12 +49,17 @@ def video_target(z_vid: torch.Tensor, alignment: str) -> torch.Tensor:
     return F.normalize(z_vid, dim=-1) if alignment == "cosine" else z_vid
 
 
-def video_cost(z_mid: torch.Tensor, target: torch.Tensor, alignment: str) -> torch.Tensor:
+def video_cost(z_mid: torch.Tensor, target: torch.Tensor, alignment: str,
+               robust_scale: float | None = None) -> torch.Tensor:
     """L_vid of (..., m, W) latents z_{t+1..T-1} against the (m, W) video targets -> (...): the cosine loss
-    sum ||phi(z) - phi(z_vid)||^2, or the per-frame MSE summed over frames."""
+    sum ||phi(z) - phi(z_vid)||^2, or the per-frame MSE summed over frames. With a robust_scale s (MSE only), each
+    entry's squared error e enters as s * log(1 + e / s): e itself near the video, a pull that fades far from it."""
     if alignment == "cosine":
         return (F.normalize(z_mid, dim=-1) - target).pow(2).sum((-2, -1))
-    return (z_mid - target).pow(2).mean(-1).sum(-1)
+    sq = (z_mid - target).pow(2)
+    if robust_scale is not None:
+        sq = robust_scale * torch.log1p(sq / robust_scale)
+    return sq.mean(-1).sum(-1)
 
 
 def constraint_violations(world_model: LatentWorldModel, sub: Subproblem, Z: torch.Tensor,
@@ -83,7 +88,7 @@ def augmented_lagrangian_terms(world_model: LatentWorldModel, config: GVPWMConfi
     c = constraint_violations(world_model, sub, Z, actions)
 
     # z_{t+1..T-1}, the frames the video guides (the start is real, the end is the goal's)
-    L_vid = video_cost(Z[:-1, :V], sub.video_target, config.alignment)
+    L_vid = video_cost(Z[:-1, :V], sub.video_target, config.alignment, config.robust_scale)
     L_goal = goal_cost(Z[-1, :V], sub.z_goal)
     L_act = actions.pow(2).sum()
 
@@ -118,7 +123,10 @@ def lagrangian_gradient(world_model: LatentWorldModel, config: GVPWMConfig, sub:
                 r = u - sub.video_target
                 g_Z[:-1, :V] = (2 * lambda_v) * (r - u * (u * r).sum(-1, keepdim=True)) / norm
             else:
-                g_Z[:-1, :V] = (2 * lambda_v / V) * (z - sub.video_target)
+                r = z - sub.video_target
+                if config.robust_scale is not None:  # d/dr s log(1 + r^2 / s) = 2 r / (1 + r^2 / s)
+                    r = r / (1 + r.pow(2) / config.robust_scale)
+                g_Z[:-1, :V] = (2 * lambda_v / V) * r
         g_Z[-1, :V] = (2 * config.lambda_g / V) * (Z[-1, :V] - sub.z_goal)
         g_a = (2 * config.lambda_r) * actions
     (grad,) = torch.autograd.grad([c, actions], x, [g_c, g_a])
@@ -323,7 +331,8 @@ class GVPWMPlanner(Planner):
         if cfg.refine_cost == "total":
             costs = cfg.lambda_g * costs + cfg.lambda_r * heads.pow(2).sum((1, 2))
             if cfg.video_loss and cfg.lambda_v > 0 and z.shape[1] > 1:
-                costs += cfg.lambda_v * video_cost(z[:, :-1], sub.video_target[: h - 1], cfg.alignment)
+                costs += cfg.lambda_v * video_cost(z[:, :-1], sub.video_target[: h - 1], cfg.alignment,
+                                                    cfg.robust_scale)
         best = int(costs.argmin())
         if cfg.refine_topk == 1:
             head = heads[best]
