@@ -124,7 +124,8 @@ def test_execute_k_steps_per_solve(planner_cls, cfg):
                                                (CEMConfig, "init_std", 0.0), (CEMConfig, "horizon", 0),
                                                (GDConfig, "steps", 0), (GDConfig, "lr", -1.0),
                                                (GDConfig, "optimizer", "lbfgs"), (GDConfig, "K", 0),
-                                               (CEMConfig, "action_limit", 0.0), (GDConfig, "action_limit", -1.0)])
+                                               (CEMConfig, "action_limit", 0.0), (GDConfig, "action_limit", -1.0),
+                                               (CEMConfig, "precision", "half")])
 def test_bad_config_values_raise_naming_the_field(cls, field, value):
     with pytest.raises(ValueError, match=field):
         cls(**{field: value})

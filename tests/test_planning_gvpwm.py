@@ -13,6 +13,8 @@ from gvpwm_ros.planning import (ABLATIONS, GVPWMConfig, GVPWMPlanner, History, P
                                 augmented_lagrangian_terms, dual_update, paper_config, with_ablation)
 from gvpwm_ros.planning.common import Adam, encode_history, rollout, squash
 from gvpwm_ros.planning.gvpwm import Subproblem, lagrangian_gradient, video_target
+from gvpwm_ros.world_model.config import WorldModelConfig
+from gvpwm_ros.world_model.model import WorldModel
 from toy_models import HistoryMLPModel, ToySim, ToyWorldModel, frame, frames, pointmass, visual
 
 torch.set_num_threads(1)
@@ -172,24 +174,44 @@ def test_constraints_use_the_right_history_windows():
         torch.testing.assert_close(c[k], expected)
 
 
+def small_world_model() -> WorldModel:
+    """A WorldModel with random predictor weights: lagrangian_gradient takes its closed-form predict_vjp."""
+    torch.manual_seed(0)
+    model = WorldModel(WorldModelConfig(resolution=16, keypoints=2, encoder_channels=16, hidden=16, layers=2,
+                                        proprio_dim=2, frameskip=1)).eval()
+    with torch.no_grad():
+        for p in model.predictor.parameters():
+            p.copy_(torch.randn_like(p) * 0.3)
+    return model
+
+
 @pytest.mark.parametrize("cfg", [GVPWMConfig(), GVPWMConfig(alignment="mse"), GVPWMConfig(video_loss=False),
                                  GVPWMConfig(alignment="mse", robust_scale=0.3),
                                  GVPWMConfig(lambda_v=3.0, lambda_g=0.5, lambda_r=0.2)])
-@pytest.mark.parametrize("n", [1, 4])
+@pytest.mark.parametrize("n", [1, 2, 4])
 @pytest.mark.parametrize("W", [3, 4])  # the costs compare the visual part (3), or visual + proprio position (4)
-def test_closed_form_gradient_matches_autograd(cfg, n, W):
-    """The solver's hot path (lagrangian_gradient) is the gradient of the reference augmented_lagrangian_terms."""
-    model = HistoryMLPModel(latent_dim=4, visual_dim=3, history=3)
+@pytest.mark.parametrize("model", ["mlp_H2", "mlp_H3", "mlp_H4", "world_model"])
+def test_closed_form_gradient_matches_autograd(cfg, n, W, model):
+    """The solver's hot path (lagrangian_gradient) is the gradient of the reference augmented_lagrangian_terms:
+    through autograd on any model's predict (history H = 2, 3, 4: the windows' gradients summed back onto the
+    frames), and through WorldModel's closed-form predict_vjp."""
+    if model == "world_model":
+        model = small_world_model()
+        assert hasattr(model, "predict_vjp")
+    else:
+        model = HistoryMLPModel(latent_dim=6, visual_dim=4, history=int(model[-1]))
+        assert not hasattr(model, "predict_vjp")
+    H, D, A = model.history, model.latent_dim, model.action_dim
     g = torch.Generator().manual_seed(n)
     z_vid = torch.randn(n - 1, W, generator=g) * 2
-    sub = Subproblem(torch.randn(3, 4, generator=g), torch.randn(2, 2, generator=g),
+    sub = Subproblem(torch.randn(H, D, generator=g), torch.randn(H - 1, A, generator=g),
                      video_target(z_vid, cfg.alignment), torch.randn(W, generator=g))
-    x = torch.randn(n * 6, generator=g, dtype=torch.float32).requires_grad_(True)
-    lam, rho = torch.randn(n, 4, generator=g), 7.0
-    low, high = torch.tensor([-1.0, -2.0]), torch.tensor([0.5, 2.0])
+    x = torch.randn(n * (D + A), generator=g, dtype=torch.float32).requires_grad_(True)
+    lam, rho = torch.randn(n, D, generator=g), 7.0
+    low, high = -1.0 - torch.rand(A, generator=g), 0.5 + torch.rand(A, generator=g)
 
     def variables():
-        return x[: n * 4].view(n, 4), squash(x[n * 4 :].view(n, 2), low, high)
+        return x[: n * D].view(n, D), squash(x[n * D :].view(n, A), low, high)
 
     L = augmented_lagrangian_terms(model, cfg, sub, *variables(), lam, rho)["lagrangian"]
     expected = torch.autograd.grad(L, x)[0]
@@ -477,7 +499,8 @@ def test_execute_k_steps_per_solve():
                                           ("action_limit", 0.0), ("refine_cost", "video"),
                                           ("refine_horizon", 0), ("refine_horizon", 2.5),
                                           ("refine_topk", 0), ("refine_topk", 2.5), ("refine_topk", 501),
-                                          ("robust_scale", 0.0), ("robust_scale", "big")])
+                                          ("robust_scale", 0.0), ("robust_scale", "big"),
+                                          ("refine_precision", "float16")])
 def test_bad_config_values_raise_naming_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         GVPWMConfig(**{field: value})

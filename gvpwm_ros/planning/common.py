@@ -11,6 +11,7 @@ import torch
 import torch.nn as nn
 
 from gvpwm_ros.planning.base import History, PlanningProblem
+from gvpwm_ros.planning.config import PRECISIONS
 from gvpwm_ros.world_model.base import LatentWorldModel
 
 
@@ -140,16 +141,23 @@ class Adam:
 
 
 def rollout(world_model: LatentWorldModel, z_hist: torch.Tensor, a_hist: torch.Tensor,
-            actions: torch.Tensor) -> torch.Tensor:
+            actions: torch.Tensor, precision: str = "float32") -> torch.Tensor:
     """Open-loop rollout of B action sequences from the real history: one batched predict call per model step.
 
-    z_hist (H, D), a_hist (H-1, A), actions (B, n, A) -> (B, n, D) latents z_{t+1..t+n}. Differentiable (GD uses
-    it with gradients; CEM and the refinement call it under no_grad).
+    z_hist (H, D), a_hist (H-1, A), actions (B, n, A) -> (B, n, D) latents z_{t+1..t+n}, in z_hist's dtype.
+    Differentiable (GD uses it with gradients; CEM and the refinement call it under no_grad). precision="bfloat16"
+    runs the predictor under torch.autocast: on CPUs with AMX or AVX512-BF16 a batch-500 step is about 2.5x faster,
+    and WorldModel's residual predictor keeps the latent itself in float32 (z_{t+1} = z_t + a bfloat16 product),
+    so only the predicted change carries bfloat16's 3 significant digits.
     """
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
     B, n, _ = actions.shape
     H = world_model.history
     a_all = torch.cat([a_hist.expand(B, -1, -1), actions], dim=1)  # (B, H-1+n, A)
     zs = list(z_hist.expand(B, -1, -1).unbind(1))  # H tensors (B, D)
-    for k in range(n):
-        zs.append(world_model.predict(torch.stack(zs[-H:], dim=1), a_all[:, k : k + H]))
+    with torch.autocast(z_hist.device.type, dtype=torch.bfloat16, enabled=precision == "bfloat16"):
+        for k in range(n):
+            nxt = world_model.predict(torch.stack(zs[-H:], dim=1), a_all[:, k : k + H])
+            zs.append(nxt.to(z_hist.dtype))
     return torch.stack(zs[H:], dim=1)

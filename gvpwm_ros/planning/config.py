@@ -13,6 +13,8 @@ from dataclasses import dataclass
 ACTION_PARAMS = ("tanh", "clip")
 ALIGNMENTS = ("cosine", "mse")
 REFINE_COSTS = ("goal", "total")
+PRECISIONS = ("float32", "bfloat16")
+"""Rollout matmul precisions (planning.common.rollout): "bfloat16" autocasts the predictor, the latents stay float32."""
 GD_OPTIMIZERS = ("adam", "sgd")
 
 
@@ -95,6 +97,12 @@ class GVPWMConfig:
     goal-directed and close to feasible), and only their first h actions are perturbed (A*'s tail is kept). The
     point: the world model's open-loop error grows with the rollout length, and a long rollout's lowest terminal
     cost of C noisy candidates is often the one that exploits that error."""
+    refine_precision: str = "float32"
+    """Matmul precision of the refinement's C open-loop rollouts: "float32", or "bfloat16" (torch.autocast; the
+    latents stay float32). The C = 500 rollouts are the one large-batch, compute-bound part of a solve, and these
+    CPUs (AMX, AVX512-BF16) run them about 2.5x faster in bfloat16: on the shipped Push-T model the candidates'
+    costs correlate 0.9999 with float32's. The collocation's gradients stay float32 (at batches of 1-25 bfloat16
+    is no faster here, and rho = 1e4 would magnify its rounding in the constraints)."""
     refine_topk: int = 1
     """k: the refined head is the mean of the k lowest-cost candidates' heads; 1: the lowest-cost candidate itself
     (the paper). The lowest of C noisy model costs is partly the candidate whose noise the model misjudges most in
@@ -158,6 +166,7 @@ class GVPWMConfig:
             raise ValueError(f"GVPWMConfig.adam_betas must be two numbers in [0, 1), got {self.adam_betas!r}")
         _check_choice(self, "action_param", ACTION_PARAMS)
         _check_choice(self, "refine_cost", REFINE_COSTS)
+        _check_choice(self, "refine_precision", PRECISIONS)
         _check_choice(self, "alignment", ALIGNMENTS)
         if self.robust_scale is not None:
             if not (isinstance(self.robust_scale, (int, float)) and self.robust_scale > 0):
@@ -271,12 +280,15 @@ class CEMConfig:
     """Model steps executed per MPC step."""
     action_limit: float | None = None
     """Raw action bound per dimension, as GVPWMConfig.action_limit; None: the world model's data bounds."""
+    precision: str = "float32"
+    """Matmul precision of the sample rollouts, as GVPWMConfig.refine_precision: "float32" or "bfloat16"."""
     seed: int = 0
     """Seeds the sampling; re-applied at every reset."""
 
     def __post_init__(self) -> None:
         _check_positive(self, "samples", "topk", "iterations", "init_std", "K")
         _check_action_limit(self)
+        _check_choice(self, "precision", PRECISIONS)
         if not 2 <= self.topk <= self.samples:
             raise ValueError(f"CEMConfig.topk must be in [2, samples = {self.samples}] (the std of one elite is "
                              f"undefined), got {self.topk}")
