@@ -175,7 +175,7 @@ def test_constraints_use_the_right_history_windows():
 
 
 def small_world_model() -> WorldModel:
-    """A WorldModel with random predictor weights: lagrangian_gradient takes its closed-form predict_vjp."""
+    """A WorldModel with random predictor weights (its output layer starts at zero, LayerNorm at 1 and 0)."""
     torch.manual_seed(0)
     model = WorldModel(WorldModelConfig(resolution=16, keypoints=2, encoder_channels=16, hidden=16, layers=2,
                                         proprio_dim=2, frameskip=1)).eval()
@@ -192,15 +192,12 @@ def small_world_model() -> WorldModel:
 @pytest.mark.parametrize("W", [3, 4])  # the costs compare the visual part (3), or visual + proprio position (4)
 @pytest.mark.parametrize("model", ["mlp_H2", "mlp_H3", "mlp_H4", "world_model"])
 def test_closed_form_gradient_matches_autograd(cfg, n, W, model):
-    """The solver's hot path (lagrangian_gradient) is the gradient of the reference augmented_lagrangian_terms:
-    through autograd on any model's predict (history H = 2, 3, 4: the windows' gradients summed back onto the
-    frames), and through WorldModel's closed-form predict_vjp."""
+    """The solver's hot path (lagrangian_gradient) is the gradient of the reference augmented_lagrangian_terms, for
+    models of history H = 2, 3, 4 (the unfolded windows overlap differently) and for the project's WorldModel."""
     if model == "world_model":
         model = small_world_model()
-        assert hasattr(model, "predict_vjp")
     else:
         model = HistoryMLPModel(latent_dim=6, visual_dim=4, history=int(model[-1]))
-        assert not hasattr(model, "predict_vjp")
     H, D, A = model.history, model.latent_dim, model.action_dim
     g = torch.Generator().manual_seed(n)
     z_vid = torch.randn(n - 1, W, generator=g) * 2

@@ -44,32 +44,6 @@ def test_predictor_starts_as_copy_last_and_rolls_out():
     assert out.shape == (5, 7, m.latent_dim)
 
 
-@pytest.mark.parametrize("layers, batch", [(1, 1), (2, 5)])
-def test_predictor_vjp_is_autograds(layers, batch):
-    """forward_vjp (the planner's hot path) gives forward()'s output and autograd's input gradients."""
-    m = small_model().eval()
-    if layers > 1:  # small_model has one residual block
-        m = WorldModel(dataclasses.replace(m.cfg, layers=layers)).eval()
-    with torch.no_grad():  # random weights everywhere (the output layer starts at zero, LayerNorm at 1 and 0)
-        for p in m.predictor.parameters():
-            p.copy_(torch.randn_like(p) * 0.3)
-    g = torch.Generator().manual_seed(batch)
-    z = torch.randn(batch, 3, m.latent_dim, generator=g).requires_grad_(True)
-    a = torch.randn(batch, 3, m.action_dim, generator=g).requires_grad_(True)
-    grad_out = torch.randn(batch, m.latent_dim, generator=g)
-    expected = m.predict(z, a)
-    expected_grads = torch.autograd.grad(expected, (z, a), grad_out)
-    out, vjp = m.predict_vjp(z.detach(), a.detach())
-    torch.testing.assert_close(out, expected.detach())
-    for got, want in zip(vjp(grad_out), expected_grads):
-        torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-6)
-    assert not out.requires_grad
-    m.predictor.train()
-    m.predictor.blocks[0].drop.p = 0.1
-    with pytest.raises(RuntimeError, match="dropout"):
-        m.predict_vjp(z.detach(), a.detach())
-
-
 def test_action_normalisation_and_bounds():
     m = small_model()
     raw = torch.tensor([[[0.6, 0.15]] * 5])

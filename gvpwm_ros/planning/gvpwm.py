@@ -101,62 +101,36 @@ def augmented_lagrangian_terms(world_model: LatentWorldModel, config: GVPWMConfi
     return terms
 
 
-def predict_with_vjp(world_model: LatentWorldModel, z_win: torch.Tensor, a_win: torch.Tensor):
-    """f(z_win, a_win) and its input VJP: the model's closed-form predict_vjp where it has one (WorldModel), else
-    autograd through predict() (any LatentWorldModel). Returns (out, vjp) with vjp(g) = (dz_win, da_win)."""
-    closed_form = getattr(world_model, "predict_vjp", None)
-    if closed_form is not None:
-        return closed_form(z_win, a_win)
-    z, a = z_win.detach().requires_grad_(True), a_win.detach().requires_grad_(True)
-    with torch.enable_grad():
-        out = world_model.predict(z, a)
-    return out.detach(), lambda g: torch.autograd.grad(out, (z, a), g)
-
-
 def lagrangian_gradient(world_model: LatentWorldModel, config: GVPWMConfig, sub: Subproblem, Z: torch.Tensor,
                         actions: torch.Tensor, lam: torch.Tensor, rho: float, x: torch.Tensor) -> torch.Tensor:
     """dL_rho/dx of augmented_lagrangian_terms()["lagrangian"], where Z and actions are functions of the leaf x.
 
-    The hot path of the solver, so nothing here is recorded for autograd but the action map (x -> Z, A): the cost
-    terms' gradients are closed-form, the predictor's comes from predict_with_vjp, and the H-frame windows' gradients
-    are summed back onto the frames by hand (tests check all of it against autograd on the reference function
-    above). Cosine: d||phi(z) - p||^2/dz = 2 (I - u u^T)(u - p) / ||z||, u = phi(z).
+    The hot path of the solver: autograd runs only through the predictor (and the action map); the cost terms'
+    gradients are closed-form, which saves recording and replaying ~30 tiny ops per step (tests check it against
+    autograd on the reference function above). Cosine: d||phi(z) - p||^2/dz = 2 (I - u u^T)(u - p) / ||z||, u = phi(z).
     """
     V = sub.z_goal.shape[-1]  # compared entries
-    H, n = world_model.history, Z.shape[0]
+    c = constraint_violations(world_model, sub, Z, actions)
     with torch.no_grad():
-        z_all = torch.cat([sub.z_hist, Z])  # (H + n, D): z_{t-H+1..T}
-        a_all = torch.cat([sub.a_hist, actions])  # (H - 1 + n, A): a_{t-H+1..T-1}
-        z_win = z_all[:-1].unfold(0, H, 1).transpose(1, 2)  # (n, H, D)
-        a_win = a_all.unfold(0, H, 1).transpose(1, 2)  # (n, H, A)
-    pred, vjp = predict_with_vjp(world_model, z_win, a_win)
-    with torch.no_grad():
-        c = Z - pred
         g_c = lam + rho * c  # dL/dc
-        g_zwin, g_awin = vjp(-g_c)  # c = Z - f(windows)
-        g_Z = g_c.clone()  # dc/dZ = I, plus the cost terms and the windows Z appears in
-        g_A = (2 * config.lambda_r) * actions
-        # window i's frame j is z_all[i + j] = Z[i + j - H] and a_all[i + j] = A[i + j - H + 1]
-        for j in range(H):
-            if n + j - H > 0:
-                g_Z[: n + j - H] += g_zwin[H - j :, j]
-            if n + j - H + 1 > 0:
-                g_A[: n + j - H + 1] += g_awin[H - 1 - j :, j]
+        g_Z = torch.zeros_like(Z)  # dL/dZ through the cost terms
         lambda_v = config.lambda_v if config.video_loss else 0.0
-        if lambda_v > 0 and n > 1:
+        if lambda_v > 0 and len(Z) > 1:
             z = Z[:-1, :V]
             if config.alignment == "cosine":
                 norm = z.norm(dim=-1, keepdim=True).clamp_min(1e-12)  # F.normalize's eps
                 u = z / norm
                 r = u - sub.video_target
-                g_Z[:-1, :V] += (2 * lambda_v) * (r - u * (u * r).sum(-1, keepdim=True)) / norm
+                g_Z[:-1, :V] = (2 * lambda_v) * (r - u * (u * r).sum(-1, keepdim=True)) / norm
             else:
                 r = z - sub.video_target
                 if config.robust_scale is not None:  # d/dr s log(1 + r^2 / s) = 2 r / (1 + r^2 / s)
                     r = r / (1 + r.pow(2) / config.robust_scale)
-                g_Z[:-1, :V] += (2 * lambda_v / V) * r
-        g_Z[-1, :V] += (2 * config.lambda_g / V) * (Z[-1, :V] - sub.z_goal)
-    (grad,) = torch.autograd.grad([Z, actions], x, [g_Z, g_A])
+                g_Z[:-1, :V] = (2 * lambda_v / V) * r
+        g_Z[-1, :V] = (2 * config.lambda_g / V) * (Z[-1, :V] - sub.z_goal)
+        g_a = (2 * config.lambda_r) * actions
+    (grad,) = torch.autograd.grad([c, actions], x, [g_c, g_a])
+    grad[: Z.numel()] += g_Z.view(-1)  # Z is the first block of x
     return grad
 
 

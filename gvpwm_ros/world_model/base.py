@@ -6,10 +6,6 @@ dynamics constraints c_t = z_{t+1} - f(z_{t-H:t}, a_{t-H:t}) use the whole laten
 proprio position from the visual part (`readout_dim` entries, `proprio_position(z_visual)`), which GVP-WM's
 align_proprio compares too: the entries right after the visual part.
 
-A model may also offer `predict_vjp(z_hist, a_hist) -> (next_latent, vjp)`, where vjp(g) returns the input
-gradients (dz_hist, da_hist) for g = dL/dnext_latent: GVP-WM uses it instead of autograd where it exists
-(WorldModel's is written out by hand, which is faster at the solver's small batches).
-
 Actions inside the model are normalised action chunks: one model step spans `frameskip` env steps and its action is
 their raw 2-D actions, normalised with the dataset statistics and concatenated (action_dim = 2 * frameskip).
 """

@@ -87,10 +87,6 @@ class WorldModel(nn.Module):
     def predict(self, z_hist: torch.Tensor, a_hist: torch.Tensor) -> torch.Tensor:
         return self.predictor(z_hist, a_hist)
 
-    def predict_vjp(self, z_hist: torch.Tensor, a_hist: torch.Tensor):
-        """predict() and its input VJP in closed form (Predictor.forward_vjp): GVP-WM's hot path."""
-        return self.predictor.forward_vjp(z_hist, a_hist)
-
     def rollout(self, z_hist: torch.Tensor, a_hist: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """Open loop: (B, H, D) history, (B, H-1, A) past actions, (B, N, A) future actions -> (B, N, D) latents.
 
