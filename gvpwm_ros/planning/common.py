@@ -146,7 +146,7 @@ def rollout(world_model: LatentWorldModel, z_hist: torch.Tensor, a_hist: torch.T
 
     z_hist (H, D), a_hist (H-1, A), actions (B, n, A) -> (B, n, D) latents z_{t+1..t+n}, in z_hist's dtype.
     Differentiable (GD uses it with gradients; CEM and the refinement call it under no_grad). precision="bfloat16"
-    runs the predictor under torch.autocast: on CPUs with AMX or AVX512-BF16 a batch-500 step is about 2.5x faster,
+    runs the predictor under torch.autocast: on CPUs with AMX or AVX512-BF16 a batch-500 rollout is about 1.8x faster,
     and WorldModel's residual predictor keeps the latent itself in float32 (z_{t+1} = z_t + a bfloat16 product),
     so only the predicted change carries bfloat16's 3 significant digits.
     """

@@ -100,9 +100,11 @@ class GVPWMConfig:
     refine_precision: str = "float32"
     """Matmul precision of the refinement's C open-loop rollouts: "float32", or "bfloat16" (torch.autocast; the
     latents stay float32). The C = 500 rollouts are the one large-batch, compute-bound part of a solve, and these
-    CPUs (AMX, AVX512-BF16) run them about 2.5x faster in bfloat16: on the shipped Push-T model the candidates'
-    costs correlate 0.9999 with float32's. The collocation's gradients stay float32 (at batches of 1-25 bfloat16
-    is no faster here, and rho = 1e4 would magnify its rounding in the constraints)."""
+    CPUs (AMX, AVX512-BF16) run them 1.8x faster in bfloat16. On the shipped Push-T model both precisions pick the
+    same candidate (20 of 20 states, bench/refine_precision.py), and Push-T T=25 success is unchanged within a seed's
+    spread (38 and 39 of 50), with 13 % less planning time. Off by default: a CPU without bfloat16 units emulates
+    it, more slowly. The collocation's gradients stay float32: at batches of 1-25 bfloat16 is no faster here, and
+    rho = 1e4 would magnify its rounding in the constraints."""
     refine_topk: int = 1
     """k: the refined head is the mean of the k lowest-cost candidates' heads; 1: the lowest-cost candidate itself
     (the paper). The lowest of C noisy model costs is partly the candidate whose noise the model misjudges most in
