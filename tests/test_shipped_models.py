@@ -26,12 +26,12 @@ def _same(model, base, part: str) -> bool:
 
 
 @pytest.mark.parametrize("name", ["pusht_wm", "wall_wm", "pusht_wm_v2", "pusht_wm_v3", "pusht_wm_v4",
-                                  "pusht_wm_dagger1_pose2"])
+                                  "pusht_wm_dagger1_pose2", "pusht_wm_h256"])
 def test_shipped_world_model_matches_its_manifest(name):
     """Each shipped world model on fresh expert episodes, against its wm-eval figures. A distilled encoder (gvpwm
     distill-encoder) keeps its teacher's predictor and decoder. A variant without a wm-eval of its own is held to
-    the figures of the model whose encoder it was trained on frozen: the default's, or the default's teacher
-    where the default's encoder is distilled."""
+    the figures of the model whose encoder it was trained on frozen: the default (pusht_wm_h256), or the
+    default's teacher where the default's encoder is distilled (pusht_wm_dagger1_pose2)."""
     torch.set_num_threads(1)
     env = name.split("_")[0]
     manifest = json.loads((CKPT / f"{name}.json").read_text())
@@ -44,10 +44,14 @@ def test_shipped_world_model_matches_its_manifest(name):
         assert not _same(model, teacher, "encoder")
     if "wm_eval" not in manifest:
         default = json.loads((CKPT / f"{env}_wm.json").read_text())
-        ref_name = Path(default["blur_distill"]["teacher"]).stem if "blur_distill" in default else f"{env}_wm"
-        reference = json.loads((CKPT / f"{ref_name}.json").read_text())
-        base, _ = load_checkpoint(CKPT / reference["checkpoint"])
-        assert _same(model, base, "encoder")
+        refs = [f"{env}_wm"] + ([Path(default["blur_distill"]["teacher"]).stem] if "blur_distill" in default else [])
+        for ref_name in refs:  # the default, or its teacher: whichever encoder the variant was trained on
+            reference = json.loads((CKPT / f"{ref_name}.json").read_text())
+            base, _ = load_checkpoint(CKPT / reference["checkpoint"])
+            if _same(model, base, "encoder"):
+                break
+        else:
+            pytest.fail(f"{name} has no wm-eval and shares no shipped encoder ({', '.join(refs)})")
         manifest = {**manifest, "wm_eval": reference["wm_eval"]}
     probe = load_probe(CKPT / manifest["probe"])
     assert (CKPT / manifest["checkpoint"]).stat().st_size <= 20 * 1024 * 1024
