@@ -28,7 +28,8 @@ def dataset_entry(folder: str) -> dict:
     meta = json.loads((Path(folder) / "meta.json").read_text())
     if "episodes" not in meta:
         raise SystemExit(f"{folder}: the collection did not finish (no episode counts in meta.json)")
-    return {"path": folder, "split": meta["collect"].get("split"), "episodes": meta["episodes"], "collect": meta["collect"]}
+    split = meta["collect"].get("split")  # planner rollouts (gvpwm data collect-planner) come from task sets
+    return {"path": folder, "split": split, "episodes": meta["episodes"], "collect": meta["collect"]}
 
 
 def collect_datasets(train: dict) -> dict:
