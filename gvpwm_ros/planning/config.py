@@ -102,7 +102,7 @@ class GVPWMConfig:
     latents stay float32). The C = 500 rollouts are the one large-batch, compute-bound part of a solve, and these
     CPUs (AMX, AVX512-BF16) run them 1.8x faster in bfloat16. On the shipped Push-T model both precisions pick the
     same candidate (20 of 20 states, bench/refine_precision.py), and Push-T T=25 success is unchanged within a seed's
-    spread (38 and 39 of 50), with 13 % less planning time. Off by default: a CPU without bfloat16 units emulates
+    spread (38 and 39 of 50), with 9-13 % less planning time. Off by default: a CPU without bfloat16 units emulates
     it, more slowly. The collocation's gradients stay float32: at batches of 1-25 bfloat16 is no faster here, and
     rho = 1e4 would magnify its rounding in the constraints."""
     refine_topk: int = 1
