@@ -31,10 +31,9 @@ from gvpwm_ros.data.tasks import load_taskset
 from gvpwm_ros.eval.episode import make_problem
 from gvpwm_ros.eval.machine import cpu_jiffies, steal_share
 from gvpwm_ros.planning.common import encode_frames, goal_cost, rollout, squash
+from gvpwm_ros.planning.config import PRECISIONS
 from gvpwm_ros.planning.factory import default_checkpoint, make_planner
 from gvpwm_ros.planning.gvpwm import Subproblem
-
-PRECISIONS = ("float32", "bfloat16")
 
 
 def solve_like(planner, z_video: torch.Tensor, n: int, seed: int) -> tuple[Subproblem, torch.Tensor, torch.Tensor]:
