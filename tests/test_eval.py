@@ -68,6 +68,12 @@ def test_two_task_end_to_end_eval_and_report(tmp_path, wm_path):
     assert all(r["models"] == [f"world_model {records[0]['models']['world_model']}"] for r in rows)
     assert records[0]["models"]["world_model"] in text
     assert all(r["worker_gflops_median"] > 0 for r in rows) and "worker GFLOP/s" in text
+    # Every rate carries its interval, and GVP-WM meets the baseline it was run beside task by task.
+    assert all(0.0 <= r["success_ci95"][0] <= r["success"] <= r["success_ci95"][1] <= 1.0 for r in rows)
+    compared = json.loads((tmp_path / "comparisons.json").read_text())
+    pairs = {(p["a"], p["b"]): p for p in compared["paired_baselines"]}
+    assert pairs[("pusht_T25_gvpwm_oracle", "pusht_T25_mpc_cem_none")]["tasks"] == 1
+    assert "## Seeds pooled" in text and "## Paired comparisons on the same tasks" in text
 
 
 def test_model_version_names_the_checkpoint_each_method_loads(wm_path):

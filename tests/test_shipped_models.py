@@ -26,11 +26,12 @@ def _same(model, base, part: str) -> bool:
 
 
 @pytest.mark.parametrize("name", ["pusht_wm", "wall_wm", "pusht_wm_v2", "pusht_wm_v3", "pusht_wm_v4",
-                                  "pusht_wm_dagger1_pose2", "pusht_wm_h256"])
+                                  "pusht_wm_dagger1_pose2", "pusht_wm_h256",
+                                  "pusht_wm_h256_v4data"])
 def test_shipped_world_model_matches_its_manifest(name):
     """Each shipped world model on fresh expert episodes, against its wm-eval figures. A distilled encoder (gvpwm
     distill-encoder) keeps its teacher's predictor and decoder. A variant without a wm-eval of its own is held to
-    the figures of the model whose encoder it was trained on frozen: the default (pusht_wm_h256), or the
+    the figures of the model whose encoder it was trained on frozen: the default (pusht_wm_h256, _h256_v4data), or the
     default's teacher where the default's encoder is distilled (pusht_wm_dagger1_pose2)."""
     torch.set_num_threads(1)
     env = name.split("_")[0]

@@ -29,7 +29,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     r.add_argument("--tag", default="", help="suffix naming a variant (kept out of the main tables)")
     r.add_argument("--workers", type=int, default=2)
     r.add_argument("--out", type=Path, default=Path("results/eval"))
-    p = sub.add_parser("report", help="summary.json, REPORT.md and plots from every run under --out")
+    p = sub.add_parser("report", help="summary.json, REPORT.md (with intervals and paired tests), "
+                                      "comparisons.json and plots from every run under --out")
     p.add_argument("--out", type=Path, default=Path("results/eval"))
 
 
@@ -52,7 +53,7 @@ def main(args: argparse.Namespace) -> int:
 
         summary, report = write_report(args.out)
         print(report.read_text())
-        print(f"wrote {summary} and {report}")
+        print(f"wrote {summary}, {report} and {summary.with_name('comparisons.json')}")
         return 0
     from gvpwm_ros.eval.runner import EvalSpec, load_records, run_eval
 

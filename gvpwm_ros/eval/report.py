@@ -2,7 +2,9 @@
 
 Table 1: success by method and video source over Push-T T 25/50/80 and Wall T 25/50. Table 2: planning time per
 episode. Table 3: motion blur (MB-3/5/10) and the synthetic failure modes at Push-T T=25. Table 4: the Appendix B
-ablations. A cell is empty where that setting was not run; each cell says how many episodes it holds.
+ablations. A cell is empty where that setting was not run; each cell says how many episodes it holds. Then the
+uncertainty (gvpwm_ros/eval/compare.py, also in comparisons.json): planner seeds pooled with 95 % intervals, and
+paired tests of GVP-WM against the baselines and of world-model variants against the default, task by task.
 """
 
 from __future__ import annotations
@@ -13,7 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
+from gvpwm_ros.eval import compare
 from gvpwm_ros.eval.runner import RESULTS_DIR, load_records
+from gvpwm_ros.eval.stats import wilson_interval
 
 SETTINGS = [("pusht", 25), ("pusht", 50), ("pusht", 80), ("wall", 25), ("wall", 50)]
 METHOD_NAMES = {"mpc_cem": "MPC-CEM", "mpc_gd": "MPC-GD", "unipi": "UniPi", "gvpwm": "GVP-WM"}
@@ -36,6 +40,7 @@ def summarise(out_dir: Path = RESULTS_DIR) -> list[dict]:
                "success": round(float(np.mean([r["success"] for r in rs])), 4),
                "plan_s_mean": round(float(np.mean([r["plan_s"] for r in rs])), 2),
                "position_error_median": round(float(np.median([r["position_error"] for r in rs])), 2)}
+        row["success_ci95"] = [round(x, 4) for x in wilson_interval(sum(bool(r["success"]) for r in rs), len(rs))]
         if len(rs) > FIRST:  # what the shorter runs on the first tasks (ablations, variants) compare with
             first = sorted(rs, key=lambda r: r["task_id"])[:FIRST]
             row[f"success_first_{FIRST}"] = round(float(np.mean([r["success"] for r in first])), 4)
@@ -141,9 +146,10 @@ def render_report(rows: list[dict], runs_dir: str = "results/eval/runs") -> str:
         out += ["## Other runs (tagged variants, severities)", ""]
         body = [[r["env"], str(r["horizon"]), _display(r["method"], _preset(r)), r["source"],
                  str(r.get("severity", "")), r.get("tag", ""),
-                 str(r["episodes"]), f"{r['success']:.2f}", f"{r['position_error_median']:.1f}",
-                 f"{r.get('angle_error_deg_median', float('nan')):.1f}", f"{r['plan_s_mean']:.1f}"] for r in variants]
-        out += [_table(["env", "T", "method", "source", "severity", "tag", "episodes", "success",
+                 str(r["episodes"]), f"{r['success']:.2f}", "{:.2f} to {:.2f}".format(*r["success_ci95"]),
+                 f"{r['position_error_median']:.1f}", f"{r.get('angle_error_deg_median', float('nan')):.1f}",
+                 f"{r['plan_s_mean']:.1f}"] for r in variants]
+        out += [_table(["env", "T", "method", "source", "severity", "tag", "episodes", "success", "95 % interval",
                         "median position error", "median angle error (deg)", "plan s / episode"], body), ""]
     stamped = [r for r in rows if r.get("code_commits")]
     if stamped:
@@ -223,6 +229,15 @@ def plot_report(rows: list[dict], out_dir: Path) -> list[Path]:
     return paths
 
 
+def comparisons(out_dir: Path = RESULTS_DIR) -> dict:
+    """Seeds pooled and the paired tests over out_dir/runs (gvpwm_ros/eval/compare.py)."""
+    runs = compare.load_runs(Path(out_dir) / "runs")
+    defaults = compare.default_checkpoints({r.spec["env"] for r in runs})
+    return {"seeds_pooled": compare.pool_seeds(runs), "paired_baselines": compare.paired_against_baselines(runs),
+            "paired_world_models": compare.paired_against_default_model(runs, defaults),
+            "default_world_models": defaults}
+
+
 def write_report(out_dir: Path = RESULTS_DIR) -> tuple[Path, Path]:
     out_dir = Path(out_dir)
     rows = summarise(out_dir)
@@ -230,6 +245,8 @@ def write_report(out_dir: Path = RESULTS_DIR) -> tuple[Path, Path]:
         raise FileNotFoundError(f"no runs under {out_dir / 'runs'}: run `gvpwm eval run` first")
     summary = out_dir / "summary.json"
     summary.write_text(json.dumps(rows, indent=1))
+    compared = comparisons(out_dir)
+    (out_dir / "comparisons.json").write_text(json.dumps(compared, indent=1))
     report = out_dir / "REPORT.md"
     figures = plot_report(rows, out_dir)
     runs_dir = out_dir.resolve() / "runs"
@@ -237,6 +254,9 @@ def write_report(out_dir: Path = RESULTS_DIR) -> tuple[Path, Path]:
         shown = str(runs_dir.relative_to(Path.cwd().resolve()))
     except ValueError:  # outside the working directory: the absolute path
         shown = str(runs_dir)
-    text = render_report(rows, shown) + "\n## Plots\n\n" + "\n".join(f"![{p.stem}]({p.name})" for p in figures) + "\n"
+    uncertainty = compare.render_comparisons(compared["seeds_pooled"], compared["paired_baselines"],
+                                             compared["paired_world_models"])
+    plots = "\n".join(f"![{p.stem}]({p.name})" for p in figures)
+    text = render_report(rows, shown) + "\n" + uncertainty + "\n## Plots\n\n" + plots + "\n"
     report.write_text(text)
     return summary, report

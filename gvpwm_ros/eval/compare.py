@@ -1,0 +1,224 @@
+"""Which eval runs to pool over planner seeds, and which to compare task by task (gvpwm_ros/eval/stats.py).
+
+Seeds pooled: runs of one configuration (setting, preset, ablation, checkpoint, overrides) on the same tasks that
+differ only in the planner seed, and whose tags say they belong together: TAG with TAG_seed1, TAG_seed2, ... (the
+untagged run with seed1, seed2, ...), as COMMANDS.md names them. The tag keeps apart two runs of one seed that
+the code between them changed (a new summation order acts as a new seed).
+
+Paired: GVP-WM against each baseline on the same tasks (the issue's targets compare them), and a world-model
+variant against the shipped default at the same planner seed.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import re
+from dataclasses import dataclass
+from functools import cache
+from pathlib import Path
+
+from gvpwm_ros.eval.runner import load_records
+from gvpwm_ros.eval.stats import paired_outcomes, wilson_interval
+
+BASELINES = ("unipi", "mpc_cem", "mpc_gd")
+
+
+@dataclass(frozen=True)
+class Run:
+    """One run of results/eval/runs: its spec (the command's settings) and its episode records."""
+
+    name: str
+    spec: dict
+    records: tuple[dict, ...]
+
+    @property
+    def outcomes(self) -> dict[str, bool]:
+        return {r["task_id"]: bool(r["success"]) for r in self.records}
+
+    @property
+    def checkpoint(self) -> str:
+        """The sha256 prefix(es) of the checkpoint(s) the records name ("" for runs from before the stamps)."""
+        return ", ".join(sorted({v for r in self.records for v in (r.get("models") or {}).values()}))
+
+    @property
+    def seed(self) -> int:
+        return int(self.spec.get("overrides", {}).get("seed", 0))
+
+    @property
+    def family(self) -> str:
+        """The tag without its seed suffix ("h256_s17_seed2" -> "h256_s17", "seed1" -> "")."""
+        return re.sub(r"(^|_)seed\d+$", "", self.spec.get("tag", ""))
+
+    def setting(self, with_seed: bool) -> tuple:
+        """What two runs must share to be compared: everything the spec sets, the seed optionally."""
+        s = self.spec
+        overrides = {k: v for k, v in s.get("overrides", {}).items() if with_seed or k != "seed"}
+        return (s["env"], s["horizon"], s["method"], s["source"], s.get("severity"), s.get("ablation"),
+                s.get("preset"), json.dumps(overrides, sort_keys=True))
+
+
+def load_runs(runs_dir: Path) -> list[Run]:
+    """Every run with both its records and its spec (a run without a spec cannot say its overrides)."""
+    runs = []
+    for path in sorted(Path(runs_dir).glob("*.jsonl")):
+        spec_path = path.with_name(path.name[: -len(".jsonl")] + ".spec.json")
+        records = load_records(path)
+        if records and spec_path.exists():
+            runs.append(Run(path.name[: -len(".jsonl")], json.loads(spec_path.read_text()), tuple(records)))
+    return runs
+
+
+def _label(run: Run) -> str:
+    from gvpwm_ros.eval.report import METHOD_NAMES
+
+    name = METHOD_NAMES.get(run.spec["method"], run.spec["method"])
+    preset = run.spec.get("preset") or "paper"
+    return name if run.spec["method"] != "gvpwm" or preset == "paper" else f"{name} {preset}"
+
+
+def _successes(run: Run) -> int:
+    return sum(run.outcomes.values())
+
+
+def pool_seeds(runs: list[Run]) -> list[dict]:
+    """One row per configuration run with two or more planner seeds on the same tasks: the pooled success and its
+    95 % Wilson interval (episodes of different seeds on one task are not independent, so the interval is a
+    little narrower than the truth; it is still far more honest than one run's count)."""
+    groups: dict[tuple, dict[int, Run]] = {}
+    for run in sorted(runs, key=lambda r: r.name):
+        key = (*run.setting(with_seed=False), run.family, run.checkpoint, tuple(sorted(run.outcomes)))
+        groups.setdefault(key, {}).setdefault(run.seed, run)  # a seed run twice: the first by name counts
+    rows = []
+    for key, by_seed in groups.items():
+        if len(by_seed) < 2:
+            continue
+        members = [by_seed[s] for s in sorted(by_seed)]
+        first = members[0].spec
+        k = sum(_successes(r) for r in members)
+        n = sum(len(r.records) for r in members)
+        lo, hi = wilson_interval(k, n)
+        row = {"env": first["env"], "horizon": first["horizon"], "method": first["method"],
+               "label": _label(members[0]), "source": first["source"], "tag": members[0].family,
+               "checkpoint": members[0].checkpoint, "seeds": sorted(by_seed),
+               "runs": [r.name for r in members], "per_seed": [_successes(r) for r in members],
+               "tasks": len(members[0].records), "episodes": n, "successes": k, "success": round(k / n, 4),
+               "ci95": [round(lo, 4), round(hi, 4)],
+               "plan_s_mean": round(sum(x["plan_s"] for r in members for x in r.records) / n, 2)}
+        for field in ("severity", "ablation"):
+            if first.get(field) is not None:
+                row[field] = first[field]
+        overrides = {k: v for k, v in first.get("overrides", {}).items() if k != "seed"}
+        if overrides:
+            row["overrides"] = overrides
+        rows.append(row)
+    return sorted(rows, key=lambda r: (r["env"], r["horizon"], r["method"], r["source"], r["label"], r["tag"],
+                                       r["checkpoint"]))
+
+
+def _pair_row(kind: str, a: Run, b: Run) -> dict:
+    p = paired_outcomes(a.outcomes, b.outcomes)
+    row = {"kind": kind, "env": a.spec["env"], "horizon": a.spec["horizon"], "source": a.spec["source"],
+           "a": a.name, "b": b.name, "a_label": _label(a), "b_label": _label(b), "tasks": p.tasks,
+           "a_successes": p.both + p.a_only, "b_successes": p.both + p.b_only, "both": p.both, "a_only": p.a_only,
+           "b_only": p.b_only, "neither": p.neither, "p_value": round(p.p_value, 4)}
+    if a.spec.get("severity") is not None:
+        row["severity"] = a.spec["severity"]
+    return row
+
+
+def paired_against_baselines(runs: list[Run]) -> list[dict]:
+    """Each untagged GVP-WM run (no ablation) against each untagged baseline run of its env and horizon: UniPi on
+    the same video source and severity; MPC-CEM and MPC-GD, which see no video, against GVP-WM's oracle run."""
+    plain = [r for r in runs if not r.spec.get("tag") and not r.spec.get("ablation")]
+    rows = []
+    for a in (r for r in plain if r.spec["method"] == "gvpwm"):
+        for b in (r for r in plain if r.spec["method"] in BASELINES):
+            same = (a.spec["env"], a.spec["horizon"]) == (b.spec["env"], b.spec["horizon"])
+            if b.spec["method"] == "unipi":
+                same &= (a.spec["source"], a.spec.get("severity")) == (b.spec["source"], b.spec.get("severity"))
+            else:
+                same &= a.spec["source"] == "oracle"
+            if same and set(a.outcomes) & set(b.outcomes):
+                rows.append(_pair_row("baseline", a, b))
+    return rows
+
+
+@cache
+def _sha16(path: str) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
+
+
+def default_checkpoints(envs: set[str]) -> dict[str, str]:
+    """env -> the sha256 prefix of its shipped default world model (the one a run without --world-model loads)."""
+    from gvpwm_ros.planning.factory import default_checkpoint
+
+    out = {}
+    for env in sorted(envs):
+        path = Path(default_checkpoint(env, "wm"))
+        if path.exists():
+            out[env] = _sha16(str(path))
+    return out
+
+
+def paired_against_default_model(runs: list[Run], defaults: dict[str, str]) -> list[dict]:
+    """Each run on another world model than the shipped default against the default's run of the same
+    configuration and planner seed (the same tasks): which model plans better, with the seed held fixed."""
+    by_setting: dict[tuple, list[Run]] = {}
+    for run in runs:
+        if run.spec["method"] != "unipi":
+            by_setting.setdefault(run.setting(with_seed=True), []).append(run)
+    rows = []
+    for group in by_setting.values():
+        reference = [r for r in group if r.checkpoint == defaults.get(r.spec["env"])]
+        if not reference:
+            continue
+        ref = max(reference, key=lambda r: (len(r.records), -len(r.spec.get("tag", ""))))  # the fullest run
+        for run in group:
+            if run.checkpoint and run.checkpoint != ref.checkpoint and set(run.outcomes) & set(ref.outcomes):
+                rows.append(_pair_row("world_model", run, ref))
+    return sorted(rows, key=lambda r: (r["env"], r["horizon"], r["source"], r["a"]))
+
+
+def _p(p: float) -> str:
+    return "< 0.001" if p < 0.001 else f"{p:.3f}"
+
+
+def _md_table(header: list[str], body: list[list[str]]) -> list[str]:
+    if not body:
+        return ["(none among these runs)"]
+    return ["| " + " | ".join(header) + " |", "|" + "---|" * len(header), *("| " + " | ".join(r) + " |" for r in body)]
+
+
+def render_comparisons(pooled: list[dict], baselines: list[dict], models: list[dict]) -> str:
+    """The report's sections on uncertainty: seeds pooled with intervals, and the paired tests."""
+    out = ["## Seeds pooled (95 % intervals)", "",
+           "Runs of one configuration on the same tasks that differ only in the planner seed, pooled. The interval is "
+           "Wilson's for the pooled rate. A task's episodes under different seeds are not independent, so it is a "
+           "little narrower than the truth. Two configurations whose intervals overlap widely are not told apart "
+           "by these runs.", ""]
+    body = [[r["env"], str(r["horizon"]), r["label"] + (f" {r['ablation']}" if r.get("ablation") else ""),
+             r["source"], str(r.get("severity", "")), json.dumps(r.get("overrides", {})) if r.get("overrides") else "",
+             r["tag"], r["checkpoint"], ", ".join(map(str, r["seeds"])),
+             " / ".join(f"{k}/{r['tasks']}" for k in r["per_seed"]),
+             f"{r['success']:.2f}", f"{r['ci95'][0]:.2f} to {r['ci95'][1]:.2f}", f"{r['plan_s_mean']:.1f}"]
+            for r in pooled]
+    out += _md_table(["env", "T", "method", "source", "severity", "overrides", "tag", "checkpoint", "seeds",
+                      "solved per seed", "pooled success", "95 % interval", "plan s / episode"], body)
+    out += ["", "## Paired comparisons on the same tasks", "",
+            "A only and B only count the tasks one run solved and the other did not; p is McNemar's exact two-sided "
+            "test on those tasks (the tasks both or neither solved say nothing about which is better). p above "
+            "0.05: the two runs are not told apart on these tasks. GVP-WM's untagged runs against each baseline's "
+            "(UniPi on the same video source; MPC-CEM and MPC-GD, which see no video, against GVP-WM's oracle run):",
+            ""]
+
+    def rows(pairs: list[dict]) -> list[list[str]]:
+        return [[r["env"], str(r["horizon"]), r["source"], str(r.get("severity", "")), f"{r['a_label']} ({r['a']})",
+                 f"{r['b_label']} ({r['b']})", str(r["tasks"]), str(r["a_successes"]), str(r["b_successes"]),
+                 str(r["a_only"]), str(r["b_only"]), _p(r["p_value"])] for r in pairs]
+
+    header = ["env", "T", "source", "severity", "A", "B", "tasks", "A solved", "B solved", "A only", "B only", "p"]
+    out += _md_table(header, rows(baselines))
+    out += ["", "World-model variants against the shipped default, with the same planner seed and settings:", ""]
+    out += _md_table(header, rows(models))
+    return "\n".join(out) + "\n"

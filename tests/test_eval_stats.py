@@ -1,0 +1,87 @@
+"""Intervals and paired tests (gvpwm_ros/eval/stats.py); which eval runs get pooled or paired (eval/compare.py)."""
+
+import json
+
+import pytest
+
+from gvpwm_ros.eval.compare import (load_runs, paired_against_baselines, paired_against_default_model,
+                                    pool_seeds)
+from gvpwm_ros.eval.stats import paired_outcomes, sign_test_p, wilson_interval
+
+
+def test_wilson_interval_against_hand_computed_values():
+    # 8/10: centre (0.8 + z^2/20) / (1 + z^2/10) = 0.71675, half-width 0.22658.
+    assert wilson_interval(8, 10) == pytest.approx((0.49016, 0.94332), abs=1e-5)
+    assert wilson_interval(0, 10) == pytest.approx((0.0, 0.27753), abs=1e-5)  # no collapse to a point at 0/n
+    lo, hi = wilson_interval(40, 50)
+    assert (1 - hi, 1 - lo) == pytest.approx(wilson_interval(10, 50))  # symmetric in success and failure
+    assert wilson_interval(50, 50)[1] == 1.0 and wilson_interval(50, 50)[0] < 1.0
+    for bad in ((1, 0), (-1, 5), (6, 5)):
+        with pytest.raises(ValueError):
+            wilson_interval(*bad)
+
+
+def test_sign_test_is_the_exact_two_sided_binomial_tail():
+    assert sign_test_p(0, 5) == pytest.approx(2 / 32)
+    assert sign_test_p(9, 1) == pytest.approx(2 * (1 + 10) / 1024)  # symmetric in its arguments
+    assert sign_test_p(1, 9) == sign_test_p(9, 1)
+    assert sign_test_p(3, 3) == 1.0 and sign_test_p(0, 0) == 1.0
+    with pytest.raises(ValueError):
+        sign_test_p(-1, 2)
+
+
+def test_paired_outcomes_count_shared_tasks_only():
+    a = {"t0": True, "t1": True, "t2": False, "t3": False, "only_a": True}
+    b = {"t0": True, "t1": False, "t2": True, "t3": False, "only_b": False}
+    p = paired_outcomes(a, b)
+    assert (p.tasks, p.both, p.a_only, p.b_only, p.neither) == (4, 1, 1, 1, 1)
+    assert p.p_value == 1.0
+    with pytest.raises(ValueError, match="share no task"):
+        paired_outcomes({"x": True}, {"y": True})
+
+
+def _write_run(runs, name, spec, successes, model="aaaa", plan_s=2.0):
+    full = {"env": "pusht", "horizon": 25, "method": "gvpwm", "source": "oracle", "severity": None,
+            "ablation": None, "preset": "tuned", "n": len(successes), "world_model": None, "idm": None,
+            "overrides": {}, "tag": "", "resolution": 64, **spec}
+    (runs / f"{name}.spec.json").write_text(json.dumps(full))
+    kind = "idm" if full["method"] == "unipi" else "world_model"
+    lines = [json.dumps({"task_id": f"t{i}", "success": s, "plan_s": plan_s, "models": {kind: model}})
+             for i, s in enumerate(successes)]
+    (runs / f"{name}.jsonl").write_text("\n".join(lines) + "\n")
+
+
+def test_seeds_pool_and_runs_pair_on_the_same_tasks(tmp_path):
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    _write_run(runs, "gvpwm", {}, [True, True, False, True])
+    _write_run(runs, "gvpwm_seed1", {"overrides": {"seed": 1}, "tag": "seed1"}, [True, False, False, True])
+    _write_run(runs, "gvpwm_again", {"tag": "again"}, [False] * 4)  # another family: pooled apart, with its seed 1
+    _write_run(runs, "again_seed1", {"overrides": {"seed": 1}, "tag": "again_seed1"}, [True] * 4)
+    _write_run(runs, "gvpwm_lv", {"overrides": {"lambda_v": 1.0}, "tag": "lv"}, [False] * 4)  # other settings
+    _write_run(runs, "small", {"overrides": {"seed": 1}, "tag": "small_seed1"}, [True, True], model="bbbb")
+    _write_run(runs, "unipi", {"method": "unipi", "preset": None}, [True, False, True, False], model="idm0")
+    _write_run(runs, "unipi_mb10", {"method": "unipi", "preset": None, "source": "mb10"}, [False] * 4,
+               model="idm0")
+    _write_run(runs, "cem", {"method": "mpc_cem", "preset": None, "source": "none"}, [False, False],
+               model="aaaa")
+    loaded = load_runs(runs)
+    assert len(loaded) == 9
+
+    pooled, again = pool_seeds(loaded)  # ordered by tag: "" first
+    assert again["runs"] == ["gvpwm_again", "again_seed1"] and again["per_seed"] == [0, 4]
+    assert again["tag"] == "again"
+    assert pooled["runs"] == ["gvpwm", "gvpwm_seed1"] and pooled["seeds"] == [0, 1]
+    assert (pooled["successes"], pooled["episodes"], pooled["per_seed"]) == (5, 8, [3, 2])
+    assert pooled["ci95"] == pytest.approx(wilson_interval(5, 8), abs=1e-4) and pooled["plan_s_mean"] == 2.0
+
+    pairs = {(r["a"], r["b"]): r for r in paired_against_baselines(loaded)}
+    assert set(pairs) == {("gvpwm", "unipi"), ("gvpwm", "cem")}  # same source for UniPi; oracle against CEM
+    uni = pairs[("gvpwm", "unipi")]
+    assert (uni["tasks"], uni["both"], uni["a_only"], uni["b_only"], uni["neither"]) == (4, 1, 2, 1, 0)
+    assert pairs[("gvpwm", "cem")]["tasks"] == 2  # CEM ran the first two tasks only
+
+    [variant] = paired_against_default_model(loaded, {"pusht": "aaaa"})
+    assert (variant["a"], variant["b"]) == ("small", "gvpwm_seed1")  # the default's run at the same seed
+    assert (variant["tasks"], variant["a_only"], variant["b_only"]) == (2, 1, 0)
+    assert paired_against_default_model(loaded, {"pusht": "none of them"}) == []
