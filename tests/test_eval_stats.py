@@ -6,6 +6,7 @@ import pytest
 
 from gvpwm_ros.eval.compare import (load_runs, paired_against_baselines, paired_against_default_model,
                                     pool_seeds)
+from gvpwm_ros.eval.report import plot_intervals
 from gvpwm_ros.eval.stats import paired_outcomes, sign_test_p, wilson_interval
 
 
@@ -74,6 +75,9 @@ def test_seeds_pool_and_runs_pair_on_the_same_tasks(tmp_path):
     assert pooled["runs"] == ["gvpwm", "gvpwm_seed1"] and pooled["seeds"] == [0, 1]
     assert (pooled["successes"], pooled["episodes"], pooled["per_seed"]) == (5, 8, [3, 2])
     assert pooled["ci95"] == pytest.approx(wilson_interval(5, 8), abs=1e-4) and pooled["plan_s_mean"] == 2.0
+    [figure] = plot_intervals([pooled, again], tmp_path)
+    assert figure.name == "success_intervals.png" and figure.stat().st_size > 0
+    assert plot_intervals([], tmp_path) == []
 
     pairs = {(r["a"], r["b"]): r for r in paired_against_baselines(loaded)}
     assert set(pairs) == {("gvpwm", "unipi"), ("gvpwm", "cem")}  # same source for UniPi; oracle against CEM

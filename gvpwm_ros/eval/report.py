@@ -229,6 +229,35 @@ def plot_report(rows: list[dict], out_dir: Path) -> list[Path]:
     return paths
 
 
+def plot_intervals(pooled: list[dict], out_dir: Path) -> list[Path]:
+    """Pooled success with its 95 % interval per configuration (compare.pool_seeds): which differences are noise."""
+    if not pooled:
+        return []
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(10, 1.2 + 0.32 * len(pooled)))
+    y = np.arange(len(pooled))[::-1]
+    mid = np.array([r["success"] for r in pooled])
+    lo, hi = (np.array([r["ci95"][i] for r in pooled]) for i in (0, 1))
+    ax.errorbar(mid, y, xerr=[mid - lo, hi - mid], fmt="o", capsize=3)
+    labels = [f"{'Push-T' if r['env'] == 'pusht' else 'Wall'} T={r['horizon']} {r['source']}, {r['label']}, "
+              f"{r['tag'] or 'untagged'}"
+              + (f" {json.dumps(r['overrides'])}" if r.get("overrides") and not r["tag"] else "")
+              + f" ({len(r['seeds'])} seeds)"
+              for r in pooled]
+    ax.set_yticks(y, labels, fontsize=7)
+    ax.set(title="success pooled over planner seeds (95 % interval)", xlabel="success", xlim=(-0.02, 1.02))
+    ax.grid(axis="x", alpha=0.3)
+    fig.tight_layout()
+    path = out_dir / "success_intervals.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return [path]
+
+
 def comparisons(out_dir: Path = RESULTS_DIR) -> dict:
     """Seeds pooled and the paired tests over out_dir/runs (gvpwm_ros/eval/compare.py)."""
     runs = compare.load_runs(Path(out_dir) / "runs")
@@ -245,10 +274,10 @@ def write_report(out_dir: Path = RESULTS_DIR) -> tuple[Path, Path]:
         raise FileNotFoundError(f"no runs under {out_dir / 'runs'}: run `gvpwm eval run` first")
     summary = out_dir / "summary.json"
     summary.write_text(json.dumps(rows, indent=1))
+    report = out_dir / "REPORT.md"
     compared = comparisons(out_dir)
     (out_dir / "comparisons.json").write_text(json.dumps(compared, indent=1))
-    report = out_dir / "REPORT.md"
-    figures = plot_report(rows, out_dir)
+    figures = plot_report(rows, out_dir) + plot_intervals(compared["seeds_pooled"], out_dir)
     runs_dir = out_dir.resolve() / "runs"
     try:
         shown = str(runs_dir.relative_to(Path.cwd().resolve()))
