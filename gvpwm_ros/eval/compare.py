@@ -11,14 +11,13 @@ variant against the shipped default at the same planner seed.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import re
 from dataclasses import dataclass
-from functools import cache
+from functools import cached_property
 from pathlib import Path
 
-from gvpwm_ros.eval.runner import load_records
+from gvpwm_ros.eval.runner import checkpoint_digest, load_records
 from gvpwm_ros.eval.stats import paired_outcomes, wilson_interval
 
 BASELINES = ("unipi", "mpc_cem", "mpc_gd")
@@ -32,11 +31,11 @@ class Run:
     spec: dict
     records: tuple[dict, ...]
 
-    @property
+    @cached_property
     def outcomes(self) -> dict[str, bool]:
         return {r["task_id"]: bool(r["success"]) for r in self.records}
 
-    @property
+    @cached_property
     def checkpoint(self) -> str:
         """The sha256 prefix(es) of the checkpoint(s) the records name ("" for runs from before the stamps)."""
         return ", ".join(sorted({v for r in self.records for v in (r.get("models") or {}).values()}))
@@ -69,12 +68,8 @@ def load_runs(runs_dir: Path) -> list[Run]:
     return runs
 
 
-def _label(run: Run) -> str:
-    from gvpwm_ros.eval.report import METHOD_NAMES
-
-    name = METHOD_NAMES.get(run.spec["method"], run.spec["method"])
-    preset = run.spec.get("preset") or "paper"
-    return name if run.spec["method"] != "gvpwm" or preset == "paper" else f"{name} {preset}"
+def _preset(run: Run) -> str:
+    return run.spec.get("preset") or "paper"
 
 
 def _successes(run: Run) -> int:
@@ -99,7 +94,7 @@ def pool_seeds(runs: list[Run]) -> list[dict]:
         n = sum(len(r.records) for r in members)
         lo, hi = wilson_interval(k, n)
         row = {"env": first["env"], "horizon": first["horizon"], "method": first["method"],
-               "label": _label(members[0]), "source": first["source"], "tag": members[0].family,
+               "preset": _preset(members[0]), "source": first["source"], "tag": members[0].family,
                "checkpoint": members[0].checkpoint, "seeds": sorted(by_seed),
                "runs": [r.name for r in members], "per_seed": [_successes(r) for r in members],
                "tasks": len(members[0].records), "episodes": n, "successes": k, "success": round(k / n, 4),
@@ -112,14 +107,15 @@ def pool_seeds(runs: list[Run]) -> list[dict]:
         if overrides:
             row["overrides"] = overrides
         rows.append(row)
-    return sorted(rows, key=lambda r: (r["env"], r["horizon"], r["method"], r["source"], r["label"], r["tag"],
+    return sorted(rows, key=lambda r: (r["env"], r["horizon"], r["method"], r["source"], r["preset"], r["tag"],
                                        r["checkpoint"]))
 
 
 def _pair_row(kind: str, a: Run, b: Run) -> dict:
     p = paired_outcomes(a.outcomes, b.outcomes)
     row = {"kind": kind, "env": a.spec["env"], "horizon": a.spec["horizon"], "source": a.spec["source"],
-           "a": a.name, "b": b.name, "a_label": _label(a), "b_label": _label(b), "tasks": p.tasks,
+           "a": a.name, "b": b.name, "a_method": a.spec["method"], "a_preset": _preset(a),
+           "b_method": b.spec["method"], "b_preset": _preset(b), "tasks": p.tasks,
            "a_successes": p.both + p.a_only, "b_successes": p.both + p.b_only, "both": p.both, "a_only": p.a_only,
            "b_only": p.b_only, "neither": p.neither, "p_value": round(p.p_value, 4)}
     if a.spec.get("severity") is not None:
@@ -144,11 +140,6 @@ def paired_against_baselines(runs: list[Run]) -> list[dict]:
     return rows
 
 
-@cache
-def _sha16(path: str) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
-
-
 def default_checkpoints(envs: set[str]) -> dict[str, str]:
     """env -> the sha256 prefix of its shipped default world model (the one a run without --world-model loads)."""
     from gvpwm_ros.planning.factory import default_checkpoint
@@ -157,7 +148,7 @@ def default_checkpoints(envs: set[str]) -> dict[str, str]:
     for env in sorted(envs):
         path = Path(default_checkpoint(env, "wm"))
         if path.exists():
-            out[env] = _sha16(str(path))
+            out[env] = checkpoint_digest(path)
     return out
 
 
@@ -179,46 +170,3 @@ def paired_against_default_model(runs: list[Run], defaults: dict[str, str]) -> l
                 rows.append(_pair_row("world_model", run, ref))
     return sorted(rows, key=lambda r: (r["env"], r["horizon"], r["source"], r["a"]))
 
-
-def _p(p: float) -> str:
-    return "< 0.001" if p < 0.001 else f"{p:.3f}"
-
-
-def _md_table(header: list[str], body: list[list[str]]) -> list[str]:
-    if not body:
-        return ["(none among these runs)"]
-    return ["| " + " | ".join(header) + " |", "|" + "---|" * len(header), *("| " + " | ".join(r) + " |" for r in body)]
-
-
-def render_comparisons(pooled: list[dict], baselines: list[dict], models: list[dict]) -> str:
-    """The report's sections on uncertainty: seeds pooled with intervals, and the paired tests."""
-    out = ["## Seeds pooled (95 % intervals)", "",
-           "Runs of one configuration on the same tasks that differ only in the planner seed, pooled. The interval is "
-           "Wilson's for the pooled rate. A task's episodes under different seeds are not independent, so it is a "
-           "little narrower than the truth. Two configurations whose intervals overlap widely are not told apart "
-           "by these runs.", ""]
-    body = [[r["env"], str(r["horizon"]), r["label"] + (f" {r['ablation']}" if r.get("ablation") else ""),
-             r["source"], str(r.get("severity", "")), json.dumps(r.get("overrides", {})) if r.get("overrides") else "",
-             r["tag"], r["checkpoint"], ", ".join(map(str, r["seeds"])),
-             " / ".join(f"{k}/{r['tasks']}" for k in r["per_seed"]),
-             f"{r['success']:.2f}", f"{r['ci95'][0]:.2f} to {r['ci95'][1]:.2f}", f"{r['plan_s_mean']:.1f}"]
-            for r in pooled]
-    out += _md_table(["env", "T", "method", "source", "severity", "overrides", "tag", "checkpoint", "seeds",
-                      "solved per seed", "pooled success", "95 % interval", "plan s / episode"], body)
-    out += ["", "## Paired comparisons on the same tasks", "",
-            "A only and B only count the tasks one run solved and the other did not; p is McNemar's exact two-sided "
-            "test on those tasks (the tasks both or neither solved say nothing about which is better). p above "
-            "0.05: the two runs are not told apart on these tasks. GVP-WM's untagged runs against each baseline's "
-            "(UniPi on the same video source; MPC-CEM and MPC-GD, which see no video, against GVP-WM's oracle run):",
-            ""]
-
-    def rows(pairs: list[dict]) -> list[list[str]]:
-        return [[r["env"], str(r["horizon"]), r["source"], str(r.get("severity", "")), f"{r['a_label']} ({r['a']})",
-                 f"{r['b_label']} ({r['b']})", str(r["tasks"]), str(r["a_successes"]), str(r["b_successes"]),
-                 str(r["a_only"]), str(r["b_only"]), _p(r["p_value"])] for r in pairs]
-
-    header = ["env", "T", "source", "severity", "A", "B", "tasks", "A solved", "B solved", "A only", "B only", "p"]
-    out += _md_table(header, rows(baselines))
-    out += ["", "World-model variants against the shipped default, with the same planner seed and settings:", ""]
-    out += _md_table(header, rows(models))
-    return "\n".join(out) + "\n"

@@ -172,6 +172,49 @@ def render_report(rows: list[dict], runs_dir: str = "results/eval/runs") -> str:
     return "\n".join(out)
 
 
+def _p(p: float) -> str:
+    return "< 0.001" if p < 0.001 else f"{p:.3f}"
+
+
+def render_comparisons(pooled: list[dict], baselines: list[dict], models: list[dict]) -> str:
+    """The report's sections on uncertainty (compare.py's rows): seeds pooled with intervals, and the paired tests."""
+    def table(header: list[str], body: list[list[str]]) -> str:
+        return _table(header, body) if body else "(none among these runs)"
+
+    out = ["## Seeds pooled (95 % intervals)", "",
+           "Runs of one configuration on the same tasks that differ only in the planner seed, pooled. The interval is "
+           "Wilson's for the pooled rate. A task's episodes under different seeds are not independent, so it is a "
+           "little narrower than the truth. Two configurations whose intervals overlap widely are not told apart "
+           "by these runs.", ""]
+    method = [" ".join(filter(None, (_display(r["method"], r["preset"]), r.get("ablation")))) for r in pooled]
+    body = [[r["env"], str(r["horizon"]), name, r["source"], str(r.get("severity", "")),
+             json.dumps(r["overrides"]) if r.get("overrides") else "",
+             r["tag"], r["checkpoint"], ", ".join(map(str, r["seeds"])),
+             " / ".join(f"{k}/{r['tasks']}" for k in r["per_seed"]),
+             f"{r['success']:.2f}", f"{r['ci95'][0]:.2f} to {r['ci95'][1]:.2f}", f"{r['plan_s_mean']:.1f}"]
+            for r, name in zip(pooled, method)]
+    out += [table(["env", "T", "method", "source", "severity", "overrides", "tag", "checkpoint", "seeds",
+                   "solved per seed", "pooled success", "95 % interval", "plan s / episode"], body)]
+    out += ["", "## Paired comparisons on the same tasks", "",
+            "A only and B only count the tasks one run solved and the other did not; p is McNemar's exact two-sided "
+            "test on those tasks (the tasks both or neither solved say nothing about which is better). p above "
+            "0.05: the two runs are not told apart on these tasks. GVP-WM's untagged runs against each baseline's "
+            "(UniPi on the same video source; MPC-CEM and MPC-GD, which see no video, against GVP-WM's oracle run):",
+            ""]
+
+    def rows(pairs: list[dict]) -> list[list[str]]:
+        return [[r["env"], str(r["horizon"]), r["source"], str(r.get("severity", "")),
+                 f"{_display(r['a_method'], r['a_preset'])} ({r['a']})",
+                 f"{_display(r['b_method'], r['b_preset'])} ({r['b']})", str(r["tasks"]), str(r["a_successes"]),
+                 str(r["b_successes"]), str(r["a_only"]), str(r["b_only"]), _p(r["p_value"])] for r in pairs]
+
+    header = ["env", "T", "source", "severity", "A", "B", "tasks", "A solved", "B solved", "A only", "B only", "p"]
+    out += [table(header, rows(baselines))]
+    out += ["", "World-model variants against the shipped default, with the same planner seed and settings:", ""]
+    out += [table(header, rows(models))]
+    return "\n".join(out) + "\n"
+
+
 def plot_report(rows: list[dict], out_dir: Path) -> list[Path]:
     import matplotlib
 
@@ -243,7 +286,8 @@ def plot_intervals(pooled: list[dict], out_dir: Path) -> list[Path]:
     mid = np.array([r["success"] for r in pooled])
     lo, hi = (np.array([r["ci95"][i] for r in pooled]) for i in (0, 1))
     ax.errorbar(mid, y, xerr=[mid - lo, hi - mid], fmt="o", capsize=3)
-    labels = [f"{'Push-T' if r['env'] == 'pusht' else 'Wall'} T={r['horizon']} {r['source']}, {r['label']}, "
+    labels = [f"{'Push-T' if r['env'] == 'pusht' else 'Wall'} T={r['horizon']} {r['source']}, "
+              f"{_display(r['method'], r['preset'])}, "
               f"{r['tag'] or 'untagged'}"
               + (f" {json.dumps(r['overrides'])}" if r.get("overrides") and not r["tag"] else "")
               + f" ({len(r['seeds'])} seeds)"
@@ -283,8 +327,8 @@ def write_report(out_dir: Path = RESULTS_DIR) -> tuple[Path, Path]:
         shown = str(runs_dir.relative_to(Path.cwd().resolve()))
     except ValueError:  # outside the working directory: the absolute path
         shown = str(runs_dir)
-    uncertainty = compare.render_comparisons(compared["seeds_pooled"], compared["paired_baselines"],
-                                             compared["paired_world_models"])
+    uncertainty = render_comparisons(compared["seeds_pooled"], compared["paired_baselines"],
+                                     compared["paired_world_models"])
     plots = "\n".join(f"![{p.stem}]({p.name})" for p in figures)
     text = render_report(rows, shown) + "\n" + uncertainty + "\n## Plots\n\n" + plots + "\n"
     report.write_text(text)

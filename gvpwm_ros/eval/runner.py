@@ -136,18 +136,22 @@ def code_version(root: Path = Path(__file__).resolve().parents[2]) -> dict:
     return {"commit": commit, "dirty": None if status is None else bool(status)}
 
 
+def checkpoint_digest(path: str | Path) -> str:
+    """The first 16 hex digits of a checkpoint's sha256: how records name the model they were made with."""
+    import hashlib
+
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
+
+
 def model_version(spec: EvalSpec) -> dict:
     """The sha256 (first 16 hex digits) of the checkpoint the setting's planner loads, stamped on every record
     beside the code: the shipped default can change between runs, and a run's records then still say which model
     made them. UniPi loads the inverse-dynamics model; every other method the world model."""
-    import hashlib
-
     from gvpwm_ros.planning.factory import default_checkpoint
 
     kind, path = (("idm", spec.idm or default_checkpoint(spec.env, "idm")) if spec.method == "unipi"
                   else ("world_model", spec.world_model or default_checkpoint(spec.env, "wm")))
-    digest = hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
-    return {kind: digest}
+    return {kind: checkpoint_digest(path)}
 
 
 def run_eval(spec: EvalSpec, out_dir: Path = RESULTS_DIR, workers: int = 2, progress: bool = True) -> Path:
