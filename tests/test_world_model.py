@@ -341,6 +341,26 @@ def test_wm_eval_end_to_end_on_tiny_data(tmp_path):
         evaluate(dataclasses.replace(cfg, train=cfg.heldout), model=small_model())
 
 
+def test_wm_eval_reuses_a_saved_probe(tmp_path):
+    """--probe scores a model with a probe saved by an earlier wm-eval (a predictor on a frozen encoder needs no
+    new probe): the same figures as the run that fitted it, rollout windows included; a probe of another
+    latent size is refused."""
+    from gvpwm_ros.world_model.evaluate import EvalConfig, evaluate
+
+    collect(CollectConfig(env="pusht", split="train", episodes=2, steps=60, workers=1), tmp_path / "tr",
+            progress=False)
+    collect(CollectConfig(env="pusht", split="test", episodes=2, steps=60, expert_fraction=1.0, workers=1),
+            tmp_path / "te", progress=False)
+    cfg = EvalConfig(checkpoint="tiny", train=str(tmp_path / "tr"), heldout=str(tmp_path / "te"), probe_frames=80,
+                     probe_steps=20, windows=8, threads=1)
+    fitted = evaluate(cfg, model=small_model(), probe_out=tmp_path / "probe.pt")
+    reused = evaluate(dataclasses.replace(cfg, probe=str(tmp_path / "probe.pt")), model=small_model())
+    assert reused["frozen_probe"] == fitted["frozen_probe"] and reused["rollout"] == fitted["rollout"]
+    assert reused["eval_config"]["probe"] == str(tmp_path / "probe.pt")
+    with pytest.raises(ValueError, match="another encoder"):  # 5 keypoints: a 10-entry visual latent, not 8
+        evaluate(dataclasses.replace(cfg, probe=str(tmp_path / "probe.pt")), model=WorldModel(dataclasses.replace(small_model().cfg, keypoints=5)))
+
+
 def test_an_interrupted_predictor_run_resumes_to_the_same_model(tmp_path, monkeypatch):
     """Stage 2 saves what it continues from (weights, Adam, batch stream, clock); a resumed run ends bit-identical to
     an uninterrupted one, reuses the cached latents, and refuses a resume under other settings."""

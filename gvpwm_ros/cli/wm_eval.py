@@ -18,6 +18,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--probe-frames", type=int, default=120_000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--save-probe", type=Path, default=None, help="also save the fitted probe (for shipping)")
+    parser.add_argument("--probe", default=None,
+                        help="reuse a probe saved by an earlier wm-eval of a model with the same encoder instead of "
+                             "fitting one (a predictor trained with gvpwm train --encoder-from)")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -25,7 +28,7 @@ def main(args: argparse.Namespace) -> int:
 
     cfg = EvalConfig(checkpoint=args.checkpoint, train=args.train, heldout=args.heldout,
                      kinds=tuple(args.kinds.split(",")), windows=args.windows, probe_frames=args.probe_frames,
-                     seed=args.seed)
+                     seed=args.seed, probe=args.probe)
     result = evaluate(cfg, probe_out=args.save_probe)
     write_result(result, args.out)
     print(format_table(result))

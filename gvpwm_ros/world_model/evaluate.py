@@ -41,6 +41,11 @@ class EvalConfig:
     windows: int = 1000
     seed: int = 0
     threads: int = 2
+    probe: str | None = None
+    """A probe saved by an earlier wm-eval (--save-probe) to reuse instead of fitting one.
+    The probe reads only the encoder's latents, so a predictor trained on a frozen encoder (gvpwm train
+    --encoder-from) is scored with its encoder's probe: the same figures for the frozen latent, in seconds instead
+    of the probe's quarter of an hour."""
 
 
 def probe_targets(env: str, state: np.ndarray) -> np.ndarray:
@@ -146,15 +151,25 @@ def evaluate(cfg: EvalConfig, model: WorldModel | None = None, probe_out: Path |
     if train.meta["collect"]["split"] == held.meta["collect"]["split"]:
         raise ValueError("the probe's training data and the held-out data come from the same split")
 
-    # 1. Probe on frozen train latents (visual part only: the image must hold the pose, not the proprio).
+    # 1. Probe on frozen train latents (visual part only: the image must hold the pose, not the proprio). The
+    # frames are drawn even when a saved probe is reused, so that the rollout windows below are the same either way.
     idx = np.sort(rng.choice(train.num_frames, min(cfg.probe_frames, train.num_frames), replace=False))
-    sub = Dataset(train.meta, train.obs_at(idx), train.proprio[idx], train.state[idx], train.action[idx],
-                  np.array([0]), np.array([len(idx)]), train.seeds[:1], train.kinds[:1], train.layouts[:1])
-    z_train = latent_table(model, sub, "encode probe frames")[:, : model.visual_dim]
-    probe = fit_probe(z_train, probe_targets(env, sub.state), cfg.probe_steps, cfg.seed)
+    if cfg.probe is not None:
+        probe = load_probe(Path(cfg.probe))
+        targets = probe_targets(env, held.state[:1]).shape[1]
+        if (probe.net[0].in_features, probe.net[-1].out_features) != (model.visual_dim, targets):
+            raise ValueError(f"probe {cfg.probe} maps {probe.net[0].in_features} latent entries to "
+                             f"{probe.net[-1].out_features} targets, but this {env} model's visual latent has "
+                             f"{model.visual_dim} entries and {targets} targets: a probe of another encoder")
+    else:
+        sub = Dataset(train.meta, train.obs_at(idx), train.proprio[idx], train.state[idx], train.action[idx],
+                      np.array([0]), np.array([len(idx)]), train.seeds[:1], train.kinds[:1], train.layouts[:1])
+        z_train = latent_table(model, sub, "encode probe frames")[:, : model.visual_dim]
+        probe = fit_probe(z_train, probe_targets(env, sub.state), cfg.probe_steps, cfg.seed)
+        del sub
     if probe_out is not None:
         save_probe(probe, probe_out)
-    del train, sub
+    del train
     # 2. Held-out frozen latents.
     z_held = latent_table(model, held, "encode held-out")
     frozen = probe(torch.from_numpy(z_held[:, : model.visual_dim])).numpy()
