@@ -27,12 +27,12 @@ def _same(model, base, part: str) -> bool:
 
 @pytest.mark.parametrize("name", ["pusht_wm", "wall_wm", "pusht_wm_v2", "pusht_wm_v3", "pusht_wm_v4",
                                   "pusht_wm_dagger1_pose2", "pusht_wm_h256",
-                                  "pusht_wm_h256_v4data"])
+                                  "pusht_wm_h256_v4data", "pusht_wm_v4_blur"])
 def test_shipped_world_model_matches_its_manifest(name):
     """Each shipped world model on fresh expert episodes, against its wm-eval figures. A distilled encoder (gvpwm
     distill-encoder) keeps its teacher's predictor and decoder. A variant without a wm-eval of its own is held to
-    the figures of the model whose encoder it was trained on frozen: the default (pusht_wm_h256, _h256_v4data), or the
-    default's teacher where the default's encoder is distilled (pusht_wm_dagger1_pose2)."""
+    the figures of the model whose encoder it was trained on frozen: its manifest's `wm_eval_from` (default: the
+    env's default model)."""
     torch.set_num_threads(1)
     env = name.split("_")[0]
     manifest = json.loads((CKPT / f"{name}.json").read_text())
@@ -43,16 +43,11 @@ def test_shipped_world_model_matches_its_manifest(name):
         teacher, _ = load_checkpoint(CKPT / Path(manifest["blur_distill"]["teacher"]).name)
         assert _same(model, teacher, "predictor") and _same(model, teacher, "decoder")
         assert not _same(model, teacher, "encoder")
-    if "wm_eval" not in manifest:
-        default = json.loads((CKPT / f"{env}_wm.json").read_text())
-        refs = [f"{env}_wm"] + ([Path(default["blur_distill"]["teacher"]).stem] if "blur_distill" in default else [])
-        for ref_name in refs:  # the default, or its teacher: whichever encoder the variant was trained on
-            reference = json.loads((CKPT / f"{ref_name}.json").read_text())
-            base, _ = load_checkpoint(CKPT / reference["checkpoint"])
-            if _same(model, base, "encoder"):
-                break
-        else:
-            pytest.fail(f"{name} has no wm-eval and shares no shipped encoder ({', '.join(refs)})")
+    if "wm_eval" not in manifest:  # held to the figures of the model it shares its encoder with, named explicitly
+        ref_name = manifest.get("wm_eval_from", f"{env}_wm")
+        reference = json.loads((CKPT / f"{ref_name}.json").read_text())
+        base, _ = load_checkpoint(CKPT / reference["checkpoint"])
+        assert _same(model, base, "encoder"), f"{name} is held to {ref_name}'s wm-eval but has another encoder"
         manifest = {**manifest, "wm_eval": reference["wm_eval"]}
     probe = load_probe(CKPT / manifest["probe"])
     assert (CKPT / manifest["checkpoint"]).stat().st_size <= 20 * 1024 * 1024
