@@ -358,7 +358,8 @@ def test_wm_eval_reuses_a_saved_probe(tmp_path):
     assert reused["frozen_probe"] == fitted["frozen_probe"] and reused["rollout"] == fitted["rollout"]
     assert reused["eval_config"]["probe"] == str(tmp_path / "probe.pt")
     with pytest.raises(ValueError, match="another encoder"):  # 5 keypoints: a 10-entry visual latent, not 8
-        evaluate(dataclasses.replace(cfg, probe=str(tmp_path / "probe.pt")), model=WorldModel(dataclasses.replace(small_model().cfg, keypoints=5)))
+        other = WorldModel(dataclasses.replace(small_model().cfg, keypoints=5))
+        evaluate(dataclasses.replace(cfg, probe=str(tmp_path / "probe.pt")), model=other)
 
 
 def test_an_interrupted_predictor_run_resumes_to_the_same_model(tmp_path, monkeypatch):

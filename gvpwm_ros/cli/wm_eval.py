@@ -10,7 +10,8 @@ HELP = "evaluate a world model on held-out data: state probes on frozen and pred
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--checkpoint", required=True, help="world-model checkpoint (model.pt)")
-    parser.add_argument("--train", required=True, help="train-split dataset the probe is fitted on")
+    parser.add_argument("--train", required=True, help="train-split dataset the probe is fitted on (read with --probe "
+                        "too, so that the rollout windows are the ones a fitted run scores)")
     parser.add_argument("--heldout", required=True, help="test-split dataset the figures come from")
     parser.add_argument("--out", type=Path, required=True, help="JSON output (a .md table is written beside it)")
     parser.add_argument("--kinds", default="expert", help="episode kinds scored, comma-separated (default expert)")
