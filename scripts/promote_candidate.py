@@ -16,12 +16,11 @@ sha256) stops the script before anything moves.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import shutil
 from pathlib import Path
 
-from gvpwm_ros.eval.runner import EvalSpec
+from gvpwm_ros.eval.runner import EvalSpec, checkpoint_digest
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -66,7 +65,7 @@ def main() -> None:
     p.add_argument("--dry-run", action="store_true", help="print what would move, move nothing")
     args = p.parse_args()
 
-    sha16 = hashlib.sha256(args.checkpoint.read_bytes()).hexdigest()[:16]
+    sha16 = checkpoint_digest(args.checkpoint)
     archive, promote = plan(args.runs, args.env, args.tag, sha16)
     dest = args.archive / "runs"
     clashes = [n for n in archive if (dest / f"{n}.jsonl").exists()]
