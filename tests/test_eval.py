@@ -76,6 +76,16 @@ def test_two_task_end_to_end_eval_and_report(tmp_path, wm_path):
     assert "## Seeds pooled" in text and "## Paired comparisons on the same tasks" in text
 
 
+def test_a_compiled_gvpwm_run_says_it_was_compiled(tmp_path, wm_path):
+    spec = EvalSpec(env="pusht", horizon=25, method="gvpwm", source="oracle", n=1, world_model=wm_path,
+                    overrides={**CHEAP, "compile": True}, tag="compiled")
+    (record,) = load_records(run_eval(spec, tmp_path, workers=1, progress=False))
+    assert record["compiled"] is True and record["compile_s"] > 0  # the compile is outside plan_s, and told
+    assert "compiled" not in load_records(run_eval(EvalSpec(env="pusht", horizon=25, method="gvpwm", n=1,
+                                                            world_model=wm_path, overrides=CHEAP), tmp_path,
+                                                   workers=1, progress=False))[0]
+
+
 def test_model_version_names_the_checkpoint_each_method_loads(wm_path):
     from gvpwm_ros.planning.factory import default_checkpoint
 

@@ -12,6 +12,7 @@ import torch
 from gvpwm_ros.planning import (ABLATIONS, GVPWMConfig, GVPWMPlanner, History, PlanningProblem,
                                 augmented_lagrangian_terms, dual_update, paper_config, with_ablation)
 from gvpwm_ros.planning.common import Adam, encode_history, rollout, squash
+from gvpwm_ros.planning import gvpwm as gvpwm_module
 from gvpwm_ros.planning.gvpwm import Subproblem, lagrangian_gradient, video_target
 from gvpwm_ros.world_model.config import WorldModelConfig
 from gvpwm_ros.world_model.model import WorldModel
@@ -214,6 +215,54 @@ def test_closed_form_gradient_matches_autograd(cfg, n, W, model):
     expected = torch.autograd.grad(L, x)[0]
     got = lagrangian_gradient(model, cfg, sub, *variables(), lam, rho, x)
     torch.testing.assert_close(got, expected, rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("cfg", [GVPWMConfig(compile=True),
+                                 GVPWMConfig(compile=True, alignment="mse", robust_scale=0.3, action_param="clip",
+                                             lambda_v=3.0, lambda_g=0.5, lambda_r=0.2)])
+def test_compiled_gradient_matches_the_eager_one(cfg):
+    """config.compile: torch.compile of the reference L_rho's gradient equals the eager hot path at every horizon
+    (n >= 3 through one program with n symbolic, n = 2 and 1 through their own), with no compile inside a solve."""
+    model = small_world_model()
+    planner = GVPWMPlanner(model, cfg)
+    assert planner.compiled is not None and planner.compile_s > 0
+    H, D, A, W = model.history, model.latent_dim, model.action_dim, model.visual_dim
+    for n in (7, 4, 2, 1):
+        g = torch.Generator().manual_seed(n)
+        sub = Subproblem(torch.randn(H, D, generator=g), torch.randn(H - 1, A, generator=g),
+                         video_target(torch.randn(n - 1, W, generator=g), cfg.alignment), torch.randn(W, generator=g))
+        x = torch.randn(n * (D + A), generator=g).requires_grad_(True)
+        lam, rho = torch.randn(n, D, generator=g), 7.0
+        Z, actions = x[: n * D].view(n, D), planner.actions_of(x[n * D :].view(n, A))
+        expected = lagrangian_gradient(model, cfg, sub, Z, actions, lam, rho, x)
+        with torch._dynamo.config.patch(error_on_recompile=True):  # warmup() compiled every program a solve needs
+            got = planner.compiled(sub, x, lam, rho)
+        torch.testing.assert_close(got, expected, rtol=1e-5, atol=1e-5)
+
+
+def test_compiled_planner_solves_the_toy_as_the_eager_one_does():
+    model = pointmass(proprio=True)
+    T, goal, video = 4, [1.2, -0.8], straight_video([0, 0], [1.2, -0.8], 4)
+    runs = [run_episode(GVPWMPlanner(model, dataclasses.replace(FAST, compile=compile)), model, [0, 0, 3, 0, 0],
+                        goal, T, video=video)[0] for compile in (False, True)]
+    # Not to rounding: at rho -> rho_max the solve amplifies the ~1e-6 differences of a fused program's rounding
+    # (as it does a 1e-7 change of the observed latent) into ~1 % of an action.
+    np.testing.assert_allclose(np.stack(runs[1].actions), np.stack(runs[0].actions), atol=0.05)
+    np.testing.assert_allclose(runs[1].z[:2].numpy(), goal, atol=2e-2)
+
+
+def test_a_failed_compile_falls_back_to_the_eager_gradient(monkeypatch, caplog):
+    def no_compiler(self, compared):
+        raise RuntimeError("InvalidCxxCompiler: No working C++ compiler found")
+
+    monkeypatch.setattr(gvpwm_module.CompiledGradient, "warmup", no_compiler)
+    model = pointmass()
+    with caplog.at_level("WARNING"):
+        planner = GVPWMPlanner(model, dataclasses.replace(FAST, compile=True))
+    assert planner.compiled is None
+    assert "torch.compile of the L_rho gradient failed (RuntimeError: InvalidCxxCompiler" in caplog.text
+    sim, _ = run_episode(planner, model, [0, 0, 3], [1, 1], T=3, video=straight_video([0, 0], [1, 1], 3))
+    np.testing.assert_allclose(sim.z[:2].numpy(), [1, 1], atol=5e-2)
 
 
 def test_adam_matches_torch_optim_adam():
@@ -497,7 +546,7 @@ def test_execute_k_steps_per_solve():
                                           ("refine_horizon", 0), ("refine_horizon", 2.5),
                                           ("refine_topk", 0), ("refine_topk", 2.5), ("refine_topk", 501),
                                           ("robust_scale", 0.0), ("robust_scale", "big"),
-                                          ("refine_precision", "float16")])
+                                          ("refine_precision", "float16"), ("compile", "yes")])
 def test_bad_config_values_raise_naming_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         GVPWMConfig(**{field: value})

@@ -57,7 +57,8 @@ class ToyWorldModel(nn.Module):
 
     def predict(self, z_hist: torch.Tensor, a_hist: torch.Tensor) -> torch.Tensor:
         assert z_hist.shape[-2] == self.history and a_hist.shape[-2] == self.history, (z_hist.shape, a_hist.shape)
-        self.predict_calls += 1
+        if not torch.compiler.is_compiling():  # a counter in a compiled program would be a recompile per call
+            self.predict_calls += 1
         return self.step(z_hist, a_hist)
 
     def normalize_actions(self, raw: torch.Tensor) -> torch.Tensor:

@@ -118,6 +118,9 @@ def _run_one(task_id: str) -> dict:
     # The host's steal can come and go within a run: the share over this episode says how its plan_s was slowed.
     machine = {**_WORKER["machine"], "episode_steal": steal_share(before, cpu_jiffies())}
     record.update(setting=spec.name, ablation=spec.ablation, tag=spec.tag, preset=spec.preset, machine=machine)
+    planner = _WORKER["planner"]
+    if getattr(getattr(planner, "config", None), "compile", False):  # compiled, or fallen back to eager?
+        record.update(compiled=planner.compiled is not None, compile_s=planner.compile_s)
     return record
 
 

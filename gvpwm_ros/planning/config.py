@@ -148,8 +148,16 @@ class GVPWMConfig:
     16 keypoints, so the visual MSE alone lets the agent stray ~50 units from the video's path (measured)."""
     seed: int = 0
     """Seeds the refinement noise and the random initialisation; re-applied at every reset (deterministic tasks)."""
+    compile: bool = False
+    """Run the solver's L_rho gradient through torch.compile (planning.gvpwm.CompiledGradient): the same function,
+    fused into a few C++ kernels, 2-2.5x faster at a solve's batch sizes on these CPUs. It needs a C++ compiler
+    and compiles when the planner is built (30-60 s the first time, a few seconds from PyTorch's on-disk cache);
+    where compiling fails, the planner logs why and keeps the eager gradient. Off by default: the eager solver
+    starts at once and runs anywhere."""
 
     def __post_init__(self) -> None:
+        if not isinstance(self.compile, bool):
+            raise ValueError(f"GVPWMConfig.compile must be True or False, got {self.compile!r}")
         _check_non_negative(self, "lambda_v", "lambda_g", "lambda_r", "random_init_std")
         _check_positive(self, "I_alm", "O_alm", "rho_0", "lr", "K", "C", "sigma2", "refine_topk")
         if self.refine_horizon is not None and not (isinstance(self.refine_horizon, int) and self.refine_horizon > 0):

@@ -15,6 +15,7 @@ predict call: the H-frame windows of [real history | Z] are unfolded into a batc
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from dataclasses import dataclass
@@ -28,6 +29,8 @@ from gvpwm_ros.planning.common import (Adam, action_bounds, check_problem, check
                                        encode_history, goal_cost, rollout, squash)
 from gvpwm_ros.planning.config import GVPWMConfig
 from gvpwm_ros.world_model.base import LatentWorldModel
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -134,6 +137,64 @@ def lagrangian_gradient(world_model: LatentWorldModel, config: GVPWMConfig, sub:
     return grad
 
 
+class CompiledGradient:
+    """lagrangian_gradient's result by torch.compile of torch.func.grad of the reference L_rho
+    (augmented_lagrangian_terms), for GVPWMConfig.compile.
+
+    Why: a solve takes 100-625 gradients per MPC step on 1-25 windows, where the eager gradient is bound by the
+    overhead of its ~100 small ops (a width-256 predictor's batch-1 forward and input gradient: ~1 ms), not by
+    arithmetic. Inductor fuses the forward and backward into a few C++ kernels around the matmuls.
+
+    Three programs serve every horizon: n >= 3 remaining steps with n symbolic, and n = 2 and n = 1 (PyTorch
+    specialises sizes 0 and 1: the video targets have n - 1 rows). warmup() compiles all three, so no MPC step
+    waits on a compiler. rho goes in as a tensor: a Python float would be a constant of the program, and every
+    outer iteration's rho a recompile.
+    """
+
+    def __init__(self, world_model: LatentWorldModel, config: GVPWMConfig, actions_of) -> None:
+        import torch._dynamo
+
+        # Compiled programs are cached per code object (torch.func's wrapper, shared by every planner in the
+        # process) with at most recompile_limit entries, past which PyTorch silently runs eagerly: 3 per planner.
+        torch._dynamo.config.recompile_limit = max(torch._dynamo.config.recompile_limit, 64)
+        self.world_model, self.config, self.actions_of = world_model, config, actions_of
+        self.D, self.A = world_model.latent_dim, world_model.action_dim
+        self.device, self.dtype = device_and_dtype(world_model)
+        self._grad = torch.compile(torch.func.grad(self._lagrangian))
+
+    def _lagrangian(self, x: torch.Tensor, z_hist: torch.Tensor, a_hist: torch.Tensor, targets: torch.Tensor,
+                    z_goal: torch.Tensor, lam: torch.Tensor, rho: torch.Tensor) -> torch.Tensor:
+        n = lam.shape[0]
+        Z, actions = x[: n * self.D].view(n, self.D), self.actions_of(x[n * self.D :].view(n, self.A))
+        sub = Subproblem(z_hist, a_hist, targets, z_goal)
+        return augmented_lagrangian_terms(self.world_model, self.config, sub, Z, actions, lam, rho)["lagrangian"]
+
+    def __call__(self, sub: Subproblem, x: torch.Tensor, lam: torch.Tensor, rho: float) -> torch.Tensor:
+        """dL_rho/dx at the flat leaf x = [Z | U] (n (latent_dim + action_dim),), like lagrangian_gradient."""
+        return self._grad(*self._inputs(sub, x, lam, rho))
+
+    @staticmethod
+    def _inputs(sub: Subproblem, x: torch.Tensor, lam: torch.Tensor, rho: float) -> tuple[torch.Tensor, ...]:
+        rho_t = torch.tensor(rho, dtype=x.dtype, device=x.device)
+        # The targets are a slice of the task's; a copy at offset 0 keeps the offset out of the program's guards.
+        return x.detach(), sub.z_hist, sub.a_hist, sub.video_target.clone(), sub.z_goal, lam, rho_t
+
+    def warmup(self, compared: int) -> float:
+        """Compile the three programs on zero inputs (n = 3, 2, 1); returns the seconds it took."""
+        t0 = time.perf_counter()
+        H = self.world_model.history
+        like = {"device": self.device, "dtype": self.dtype}
+        for n in (3, 2, 1):
+            sub = Subproblem(torch.zeros(H, self.D, **like), torch.zeros(H - 1, self.A, **like),
+                             torch.zeros(n - 1, compared, **like), torch.zeros(compared, **like))
+            inputs = self._inputs(sub, torch.zeros(n * (self.D + self.A), **like), torch.zeros(n, self.D, **like), 1.0)
+            if n == 3:  # only the horizon's dimension is symbolic (the history, latent and action sizes are fixed)
+                for i in (0, 3, 5):  # x, the video targets, lambda
+                    torch._dynamo.maybe_mark_dynamic(inputs[i], 0)
+            self._grad(*inputs)
+        return time.perf_counter() - t0
+
+
 def dual_update(lam: torch.Tensor, c: torch.Tensor, rho: float, gamma: float,
                 rho_max: float) -> tuple[torch.Tensor, float]:
     """End of an outer iteration: lambda <- lambda + rho * c (with that iteration's rho); then
@@ -174,6 +235,24 @@ class GVPWMPlanner(Planner):
         self.horizon: int | None = None
         self.solution: dict | None = None
         """The last solve: step, Z (n, D), actions (n, A) = A* (bounded), executed (n, A) = the refined sequence."""
+        self.compiled: CompiledGradient | None = None
+        """The compiled L_rho gradient (config.compile, where compiling works); None: the eager one."""
+        self.compile_s = 0.0
+        """Seconds spent compiling it, here at construction (0 without config.compile)."""
+        if self.config.compile:
+            self._compile()
+
+    def _compile(self) -> None:
+        t0 = time.perf_counter()
+        try:
+            compiled = CompiledGradient(self.world_model, self.config, self.actions_of)
+            compiled.warmup(compared_dim(self.world_model, self.config))
+        except Exception as err:  # no C++ compiler, an unsupported op, ...: the eager gradient is the same function
+            log.warning("GVP-WM: torch.compile of the L_rho gradient failed (%s: %s); using the eager gradient",
+                        type(err).__name__, str(err).splitlines()[0] if str(err) else "")
+        else:
+            self.compiled = compiled
+        self.compile_s = time.perf_counter() - t0
 
     # ----------------------------------------------------------------------------------------------------- task
     def reset(self, problem: PlanningProblem) -> None:
@@ -283,7 +362,10 @@ class GVPWMPlanner(Planner):
         for _ in range(cfg.O_alm):
             for _ in range(cfg.I_alm):
                 # Gradients for x only: the world model's weights are constants here (no weight gradients computed).
-                grad = lagrangian_gradient(wm, cfg, sub, *variables(), lam, rho, x)
+                if self.compiled is not None:
+                    grad = self.compiled(sub, x, lam, rho)
+                else:
+                    grad = lagrangian_gradient(wm, cfg, sub, *variables(), lam, rho, x)
                 optimizer.step(grad if free is None else grad.mul_(free))
                 if cfg.action_param == "clip":  # projected gradient step
                     with torch.no_grad():
