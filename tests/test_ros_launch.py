@@ -3,6 +3,7 @@ that leaves no process behind, and a recorder that loses nothing it received whe
 
 from __future__ import annotations
 
+import io
 import os
 import re
 import signal
@@ -112,3 +113,36 @@ def test_a_planner_without_its_checkpoint_stops_the_graph_with_the_reason(assets
     assert run.returncode == 1, run.stdout
     assert "planner_node exited with code 2: stopping" in run.stdout
     assert "missing_wm.pt not found" in run.stdout
+
+
+STUCK = [sys.executable, str(REPO / "tests" / "ros_helpers" / "stuck_node.py")]
+
+
+def test_a_node_whose_teardown_hangs_says_where_and_exits(ros_env):
+    """Destroying the node hangs (as a middleware teardown can): past node.TEARDOWN_S every thread's stack goes to
+    stderr and the process exits 1, instead of outliving the launcher's SIGINT and SIGTERM."""
+    t0 = time.monotonic()
+    run = subprocess.run([*STUCK, "teardown"], env=ros_env, capture_output=True, text=True, timeout=30)
+    assert run.returncode == 1, run.stdout + run.stderr
+    assert time.monotonic() - t0 < 20
+    assert "Timeout (0:00:03)!" in run.stderr and "in destroy_node" in run.stderr
+
+
+def test_the_launcher_asks_a_hung_node_for_its_stacks_before_sigterm(ros_env):
+    """A node that outlives SIGINT (as one stuck inside the middleware does, where rclpy's handlers cannot run):
+    the launcher first sends SIGUSR1, on which every node writes its threads' stacks, then SIGTERM and SIGKILL,
+    and says so."""
+    from gvpwm_ros.ros.launch import Child, Launch, LaunchConfig
+
+    process = subprocess.Popen([*STUCK, "deaf"], env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                               text=True, start_new_session=True)
+    assert process.stdout.readline().strip() == "spinning"
+    out = io.StringIO()
+    launch = Launch(LaunchConfig(nodes={}, stop_grace_s=1.0), out=out)
+    launch.children.append(Child("stuck_node", process))
+    assert launch.stop() == 1  # killed: not a clean exit
+    assert process.returncode == -signal.SIGKILL
+    said = out.getvalue()
+    assert "stuck_node still running: their stacks (SIGUSR1)" in said and "still running: SIGKILL" in said
+    stacks = process.stdout.read()
+    assert "Current thread" in stacks and 'stuck_node.py", line' in stacks

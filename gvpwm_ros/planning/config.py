@@ -150,10 +150,12 @@ class GVPWMConfig:
     """Seeds the refinement noise and the random initialisation; re-applied at every reset (deterministic tasks)."""
     compile: bool = False
     """Run the solver's L_rho gradient through torch.compile (planning.gvpwm.CompiledGradient): the same function,
-    fused into a few C++ kernels, 2-2.5x faster at a solve's batch sizes on these CPUs. It needs a C++ compiler
-    and compiles when the planner is built (30-60 s the first time, a few seconds from PyTorch's on-disk cache);
-    where compiling fails, the planner logs why and keeps the eager gradient. Off by default: the eager solver
-    starts at once and runs anywhere."""
+    fused into a few C++ kernels. On the shipped Push-T model, one thread: 1.8x faster per gradient at 25 remaining
+    steps, 2.2x at 13, 3.6x at 1; a tuned T=25 episode plans in 0.6 of the eager time. It needs a C++ compiler and
+    compiles when the planner is built (25-40 s the first time, about 6 s from PyTorch's on-disk cache); where
+    compiling fails, the planner logs why and keeps the eager gradient. Off by default: the eager solver starts at
+    once and runs anywhere. The rounding differs (gradients agree to ~1e-5 relative), and the solve amplifies
+    rounding as it does any 1e-7 change of its input, so single episodes differ as they do between two CPUs."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.compile, bool):

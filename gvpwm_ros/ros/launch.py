@@ -22,6 +22,7 @@ if it is killed. Their output is printed line by line, prefixed ``[name]``. The 
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import os
 import signal
@@ -263,6 +264,12 @@ class Launch:
             alive = [c for c in children if c.process.poll() is None]
             if not alive:
                 return
+            if sig == signal.SIGTERM:  # first ask where they hang: every node writes its stacks on SIGUSR1
+                self.say(f"[launch] {', '.join(c.name for c in alive)} still running: their stacks (SIGUSR1)")
+                for child in alive:
+                    with contextlib.suppress(ProcessLookupError):
+                        os.kill(child.process.pid, signal.SIGUSR1)
+                time.sleep(0.5)
             if sig != signal.SIGINT:
                 self.say(f"[launch] {', '.join(c.name for c in alive)} still running: {signal.Signals(sig).name}")
             for child in alive:

@@ -4,13 +4,31 @@
 the node until SIGINT/SIGTERM (rclpy's handlers) or until ``node.finished`` is set (exit code ``node.exit_code``,
 default 0), and shuts down cleanly.
 A ``ValueError`` while the node is built (a bad parameter) is reported in one line, exit code 2.
+
+A node that hangs says where: SIGUSR1 writes every thread's stack to stderr (the launcher sends it to a node that
+outlived SIGINT by its grace period, before SIGTERM), and a middleware teardown (destroying the node, shutting
+rclpy down) that takes over TEARDOWN_S writes them and exits 1. Both are faulthandler's, in C, so they work while
+the main thread is stuck inside the middleware, where rclpy's own handlers (it takes SIGINT and SIGTERM) cannot
+run. Seen once in the test suite: video_node outlived SIGINT and SIGTERM after its episode and was SIGKILLed.
 """
 
 from __future__ import annotations
 
+import faulthandler
+import signal
 import sys
 
 from gvpwm_ros.ros.environment import apply_to_current_process
+
+
+TEARDOWN_S = 3.0
+"""Seconds a node's teardown may take (under the launcher's 5 s SIGINT grace) before its stacks are dumped and it
+exits 1."""
+
+
+def dump_stacks_on_sigusr1() -> None:
+    """SIGUSR1 (e.g. `kill -USR1 PID`) writes every thread's Python stack to stderr; the process goes on."""
+    faulthandler.register(signal.SIGUSR1, file=sys.stderr, all_threads=True)
 
 
 def run(make_node, args=None) -> int:
@@ -20,6 +38,7 @@ def run(make_node, args=None) -> int:
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
     rclpy.init(args=args)
+    dump_stacks_on_sigusr1()
     node, code = None, 0
     try:
         node = make_node()
@@ -38,11 +57,15 @@ def run(make_node, args=None) -> int:
         print(f"error: {exc}", file=sys.stderr, flush=True)
         code = 2
     finally:
-        if node is not None:
-            if hasattr(node, "close"):
-                node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
+        if node is not None and hasattr(node, "close"):
+            node.close()  # the node's own bounded wait (sim_node: for its last messages to be acknowledged)
+        faulthandler.dump_traceback_later(TEARDOWN_S, exit=True)
+        try:
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
+        finally:
+            faulthandler.cancel_dump_traceback_later()
     return code
 
 

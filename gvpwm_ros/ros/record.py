@@ -20,6 +20,7 @@ from pathlib import Path
 
 from gvpwm_ros.ros.environment import apply_to_current_process
 from gvpwm_ros.ros.graph import TOPICS, message_class, qos_profile
+from gvpwm_ros.ros.node import dump_stacks_on_sigusr1
 from gvpwm_ros.ros.node_params import RECORDER
 
 IGNORED = ("/rosout", "/parameter_events")
@@ -116,6 +117,7 @@ def main(args=None) -> int:
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)  # our handlers: drain before closing
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.append(True))
+    dump_stacks_on_sigusr1()
     recorder = None
     try:
         recorder = Recorder()
