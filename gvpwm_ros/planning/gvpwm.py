@@ -155,7 +155,8 @@ class CompiledGradient:
         import torch._dynamo
 
         # Compiled programs are cached per code object (torch.func's wrapper, shared by every planner in the
-        # process) with at most recompile_limit entries, past which PyTorch silently runs eagerly: 3 per planner.
+        # process) with at most recompile_limit entries, past which PyTorch runs eagerly (with a warning): this
+        # takes 3 per planner.
         torch._dynamo.config.recompile_limit = max(torch._dynamo.config.recompile_limit, 64)
         self.world_model, self.config, self.actions_of = world_model, config, actions_of
         self.D, self.A = world_model.latent_dim, world_model.action_dim
@@ -179,9 +180,8 @@ class CompiledGradient:
         # The targets are a slice of the task's; a copy at offset 0 keeps the offset out of the program's guards.
         return x.detach(), sub.z_hist, sub.a_hist, sub.video_target.clone(), sub.z_goal, lam, rho_t
 
-    def warmup(self, compared: int) -> float:
-        """Compile the three programs on zero inputs (n = 3, 2, 1); returns the seconds it took."""
-        t0 = time.perf_counter()
+    def warmup(self, compared: int) -> None:
+        """Compile the three programs on zero inputs (n = 3, 2, 1); `compared` is W, the compared latent entries."""
         H = self.world_model.history
         like = {"device": self.device, "dtype": self.dtype}
         for n in (3, 2, 1):
@@ -192,7 +192,6 @@ class CompiledGradient:
                 for i in (0, 3, 5):  # x, the video targets, lambda
                     torch._dynamo.maybe_mark_dynamic(inputs[i], 0)
             self._grad(*inputs)
-        return time.perf_counter() - t0
 
 
 def dual_update(lam: torch.Tensor, c: torch.Tensor, rho: float, gamma: float,
