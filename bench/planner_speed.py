@@ -12,6 +12,7 @@ and writes them to results/bench/planner_speed.json.
 
     .venv/bin/python bench/planner_speed.py            # everything (a few minutes on 2 cores)
     .venv/bin/python bench/planner_speed.py --quick    # 5 of the 25 MPC steps per episode, extrapolated
+    .venv/bin/python bench/planner_speed.py --compile  # GVP-WM with GVPWMConfig.compile (torch.compile)
 
 Load averages before and after each block go into the file: on a shared machine the numbers are upper bounds.
 """
@@ -85,12 +86,13 @@ def fake_history(rng, step, H=3):
                    proprio=rng.normal(size=(h, 4)), actions=rng.normal(scale=0.2, size=(h - 1, 5, 2)))
 
 
-def time_inner_step(model, n, reps):
+def time_inner_step(model, n, reps, compile=False):
     """ms per ALM primal step with n decision steps (a whole solve without refinement, per step: dual updates
-    included), and the predictor's forward + input gradient alone at that batch, best of 3 (the machine is shared)."""
+    included), and the predictor's forward + input gradient alone at that batch, best of 3 (the machine is shared).
+    With compile, the solve's L_rho gradient is GVPWMConfig.compile's (its compile is not timed)."""
     rng = np.random.default_rng(0)
     frames = rng.integers(0, 256, (n + 1, RES, RES, 3), dtype=np.uint8)
-    cfg = GVPWMConfig(refine=False)
+    cfg = GVPWMConfig(refine=False, compile=compile)
     planner = GVPWMPlanner(model, cfg)
     zw = torch.randn(n, 3, model.latent_dim, requires_grad=True)
     aw = torch.randn(n, 3, model.action_dim, requires_grad=True)
@@ -124,6 +126,8 @@ def main() -> None:
     parser.add_argument("--model", choices=("standin", "worldmodel"), default="standin",
                         help="worldmodel: gvpwm_ros.world_model.WorldModel(WorldModelConfig(hidden, layers)), random")
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
+    parser.add_argument("--compile", action="store_true",
+                        help="GVP-WM with GVPWMConfig.compile (the compile itself is reported, not timed in)")
     parser.add_argument("--out", default="results/bench/planner_speed.json")
     args = parser.parse_args()
     steps = list(range(0, T, 5)) if args.quick else list(range(T))
@@ -146,11 +150,17 @@ def main() -> None:
     for threads in args.threads:
         torch.set_num_threads(threads)
         r: dict = {"quick": args.quick, "episode_steps_timed": steps, "load_avg_before": os.getloadavg(),
-                   "inner_step": {n: time_inner_step(model, n, reps=100) for n in (25, 13, 1)}}
+                   "compile": args.compile,
+                   "inner_step": {n: time_inner_step(model, n, reps=100, compile=args.compile) for n in (25, 13, 1)}}
         for n, v in r["inner_step"].items():
             print(f"threads {threads}  n={n:2d}: GVP-WM inner step {v['inner_step_ms']:.2f} ms "
                   f"(predictor fwd+grad alone {v['predictor_fwd_grad_ms']:.2f} ms)", flush=True)
-        for name, planner in (("gvpwm", GVPWMPlanner(model, GVPWMConfig())), ("cem", CEMPlanner(model, CEMConfig())),
+        gvpwm = GVPWMPlanner(model, GVPWMConfig(compile=args.compile))
+        if args.compile:
+            r["gvpwm_compile_s"] = gvpwm.compile_s
+            print(f"threads {threads}  GVP-WM compiled in {gvpwm.compile_s:.1f} s "
+                  f"({'in use' if gvpwm.compiled else 'FAILED: eager'})", flush=True)
+        for name, planner in (("gvpwm", gvpwm), ("cem", CEMPlanner(model, CEMConfig())),
                               ("gd", GDPlanner(model, GDConfig()))):
             seconds, infos = time_episode(planner, np.random.default_rng(0), steps)
             solve = [i["solve_time_s"] for i in infos]
