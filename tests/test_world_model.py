@@ -228,10 +228,11 @@ def test_pose_target_shapes_keypoints_in_training(tmp_path):
                   model={"keypoints": 4, "encoder_channels": 16, "hidden": 32, "layers": 1})
     for weight in (1.0, 0.0):
         out = tmp_path / f"run{weight}"
-        train(TrainConfig(out=str(out), ae_minutes=0.12, pose_weight=weight, **common))
+        train(TrainConfig(out=str(out), ae_steps=40, pose_weight=weight, **common))  # steps, not minutes: any host
         records = [json.loads(x) for x in (out / "log.jsonl").read_text().splitlines() if '"ae"' in x]
         assert all({"recon", "pose"} <= set(r) for r in records)
         if weight:
+            assert records[0]["step"] == 1 and records[-1]["step"] == 40
             assert records[-1]["pose"] < records[0]["pose"]
             assert abs(records[-1]["loss"] - records[-1]["recon"] - records[-1]["pose"]) < 1e-4
         else:

@@ -189,7 +189,7 @@ def train_autoencoder(model: WorldModel, data: Dataset, cfg: TrainConfig, log: L
         dt = time.time() - t0
         spent += dt
         budget.advance(bar, step, spent)
-        if step % 50 == 0 or budget.done(step, spent):
+        if step == 1 or step % 50 == 0 or budget.done(step, spent):  # the first: where the losses start
             log(stage="ae", step=step, seconds=round(spent, 1), loss=float(loss.detach()), recon=float(recon.detach()),
                 pose=float(pose.detach()), lr=opt.param_groups[0]["lr"])
             bar.set_postfix(recon=f"{float(recon.detach()):.5f}", pose=f"{float(pose.detach()):.5f}")
