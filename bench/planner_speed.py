@@ -158,6 +158,7 @@ def main() -> None:
         gvpwm = GVPWMPlanner(model, GVPWMConfig(compile=args.compile))
         if args.compile:
             r["gvpwm_compile_s"] = gvpwm.compile_s
+            # The inner-step planners compiled the same programs (refine is not in the gradient): reused here.
             print(f"threads {threads}  GVP-WM compiled in {gvpwm.compile_s:.1f} s "
                   f"({'in use' if gvpwm.compiled else 'FAILED: eager'})", flush=True)
         for name, planner in (("gvpwm", gvpwm), ("cem", CEMPlanner(model, CEMConfig())),
