@@ -6,7 +6,7 @@ Configuration (gvpwm_ros/configs/*.yaml are the shipped ones)::
       domain_id: 0             # 0: $ROS_DOMAIN_ID if set, else a free one (environment.free_domain_id)
       namespace: ""            # e.g. /robot1: the whole graph moves under it (topic names are relative)
       record: ""               # a bag folder: the recorder runs too (first started, last stopped)
-      stop_grace_s: 5.0        # how long a node may take to exit after SIGINT before SIGTERM, then SIGKILL
+      stop_grace_s: 5.0        # how long a node may exit in after SIGINT; then SIGUSR1 (its stacks), SIGTERM, SIGKILL
     nodes:                     # the nodes to start, by name, each with its parameters
       sim_node: {env: pusht, horizon: 25, exit_when_done: true}
       video_node: {source: oracle}
