@@ -32,6 +32,7 @@ import torch.nn as nn
 
 from gvpwm_ros.planning import CEMConfig, CEMPlanner, GDConfig, GDPlanner, GVPWMConfig, GVPWMPlanner, History
 from gvpwm_ros.planning import PlanningProblem
+from gvpwm_ros.planning.common import rollout
 
 RES, T = 64, 25
 
@@ -109,6 +110,31 @@ def time_inner_step(model, n, reps, compile=False):
     return {"inner_step_ms": solve, "predictor_fwd_grad_ms": predictor}
 
 
+def time_rollouts(model, batches=(300, 500), n=5, reps=30):
+    """ms per open-loop n-step rollout of B action sequences (CEM's 300 samples, the refinement's 500), eager and
+    through torch.compile: the large-batch half of planning, which --compile leaves eager."""
+    g = torch.Generator().manual_seed(0)
+    z_hist, a_hist = torch.rand(3, model.latent_dim, generator=g), torch.rand(2, model.action_dim, generator=g)
+
+    def roll(actions):
+        return rollout(model, z_hist, a_hist, actions)
+
+    compiled, out = torch.compile(roll, dynamic=False), {}
+    for batch in batches:
+        actions = torch.randn(batch, n, model.action_dim, generator=g)
+        row = {}
+        with torch.no_grad():
+            for name, fn in (("eager_ms", roll), ("compiled_ms", compiled)):
+                for _ in range(3):  # warm-up (and the compile)
+                    fn(actions)
+                t0 = time.perf_counter()
+                for _ in range(reps):
+                    fn(actions)
+                row[name] = (time.perf_counter() - t0) / reps * 1e3
+        out[batch] = row
+    return out
+
+
 def time_episode(planner, rng, steps):
     """Seconds for reset + the given MPC steps of one T = 25 episode, and the per-step infos."""
     problem = fake_task(rng)
@@ -155,6 +181,11 @@ def main() -> None:
         for n, v in r["inner_step"].items():
             print(f"threads {threads}  n={n:2d}: GVP-WM inner step {v['inner_step_ms']:.2f} ms "
                   f"(predictor fwd+grad alone {v['predictor_fwd_grad_ms']:.2f} ms)", flush=True)
+        if args.compile:
+            r["rollout"] = time_rollouts(model)
+            for batch, v in r["rollout"].items():
+                print(f"threads {threads}  {batch} x 5-step rollout: eager {v['eager_ms']:.1f} ms, "
+                      f"compiled {v['compiled_ms']:.1f} ms", flush=True)
         gvpwm = GVPWMPlanner(model, GVPWMConfig(compile=args.compile))
         if args.compile:
             r["gvpwm_compile_s"] = gvpwm.compile_s

@@ -151,7 +151,7 @@ class GVPWMConfig:
     compile: bool = False
     """Run the solver's L_rho gradient through torch.compile (planning.gvpwm.CompiledGradient): the same function,
     fused into a few C++ kernels. At the shipped Push-T size, one thread: a solver step 2.2x faster at 25 remaining
-    steps, 2.1x at 13, 3.1x at 1 (bench/planner_speed.py --compile); a tuned T=25 episode plans in 0.6 of the eager
+    steps, 2.4x at 13, 3.3x at 1 (bench/planner_speed.py --compile); a tuned T=25 episode plans in 0.6 of the eager
     time. It needs a C++ compiler and
     compiles when the planner is built (25-40 s the first time, about 6 s from PyTorch's on-disk cache); where
     compiling fails, the planner logs why and keeps the eager gradient. Off by default: the eager solver starts at
