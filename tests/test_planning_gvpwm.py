@@ -245,8 +245,8 @@ def test_compiled_planner_solves_the_toy_as_the_eager_one_does():
     T, goal, video = 4, [1.2, -0.8], straight_video([0, 0], [1.2, -0.8], 4)
     runs = [run_episode(GVPWMPlanner(model, dataclasses.replace(FAST, compile=compile)), model, [0, 0, 3, 0, 0],
                         goal, T, video=video)[0] for compile in (False, True)]
-    # Not to rounding: at rho -> rho_max the solve amplifies the ~1e-6 differences of a fused program's rounding
-    # (as it does a 1e-7 change of the observed latent) into ~1 % of an action.
+    # Not to rounding: at rho -> rho_max the solve amplifies the ~1e-6 differences of a fused program's rounding,
+    # here into ~1 % of an action (on Push-T the first A* moves as much under a 1e-7 change of the observed latent).
     np.testing.assert_allclose(np.stack(runs[1].actions), np.stack(runs[0].actions), atol=0.05)
     np.testing.assert_allclose(runs[1].z[:2].numpy(), goal, atol=2e-2)
 
