@@ -13,6 +13,8 @@ Push-T T = 25 task with the oracle plan and GVP-WM, records it, and reads the nu
 
     .venv/bin/python bench/ros_latency.py --checkpoint gvpwm_ros/checkpoints/pusht_wm.pt
     .venv/bin/python bench/ros_latency.py --random-model     # no checkpoint yet: the shipped architecture, random
+    .venv/bin/python bench/ros_latency.py --preset tuned --overrides '{"compile": true}' --prepare pusht:25 \
+        --runs lockstep,realtime --out results/bench/ros_latency_tuned_compiled.json
 
 --random-model builds WorldModel(WorldModelConfig()) (the shipped size: 16 keypoints, 512 x 4 predictor) with
 random weights: the timings are those of the real model, the actions meaningless. Writes results/bench/ros_latency.json
@@ -58,7 +60,7 @@ def run_graph(name: str, mode: str, overrides: str, checkpoint: Path, args, work
                      "episodes": 1, "exit_when_done": True},
         "video_node": {"source": "oracle"},
         "planner_node": {"method": "gvpwm", "world_model": str(checkpoint), "planner_overrides": overrides,
-                         "preset": args.preset, "torch_threads": args.threads},
+                         "preset": args.preset, "torch_threads": args.threads, "prepare": args.prepare},
     }
     import yaml
 
@@ -89,6 +91,8 @@ def main() -> None:
                         help="GVP-WM preset the overrides of every run start from (planner_node's preset)")
     parser.add_argument("--overrides", default="{}", help="GVP-WM config overrides (JSON) on the preset")
     parser.add_argument("--threads", type=int, default=1, help="planner_node torch_threads")
+    parser.add_argument("--prepare", default="", help="planner_node prepare (env:horizon): build the planner, and "
+                        "compile it with --overrides '{\"compile\": true}', before the episode starts")
     parser.add_argument("--budget-overrides", default='{"I_alm": 5, "O_alm": 4, "C": 64}',
                         help="GVP-WM overrides of the extra real-time run whose solve should fit a 0.5 s model step")
     parser.add_argument("--runs", default="lockstep,realtime,realtime_budget")

@@ -2,7 +2,9 @@
 
 Subscribes to task, video_plan, observation and proprio (paired by stamp); publishes action, planner_status and,
 optionally, imagined. Solves run in a PlanningWorker thread, so the executor stays free: a new task or plan
-supersedes a running solve (its result is dropped), and SIGINT/SIGTERM stop the node at once.
+supersedes a running solve (its result is dropped), and SIGINT/SIGTERM stop the node at once. With prepare
+(env:horizon) the planner is built before the observation subscription exists, so sim_node, which waits for it,
+starts only when a compile (planner_overrides {"compile": true}) is done.
 
     python planner_node/planner_node.py --ros-args --params-file planner.yaml
 """
@@ -12,6 +14,7 @@ from __future__ import annotations
 import os
 import sys
 import threading
+import time
 
 import numpy as np
 from gvpwm_msgs.msg import ActionCommand, PlannerStatus, Proprioception, Task, VideoPlan
@@ -23,7 +26,8 @@ from gvpwm_ros.ros import convert, node, qos
 from gvpwm_ros.ros.node_params import PLANNER_NODE
 from gvpwm_ros.ros.params import declare
 from gvpwm_ros.ros.planning_worker import (Job, ObservationHistory, PlanningWorker, ProblemSpec, StampPairs,
-                                           align_plan, imagined_frames, method_uses_video, parse_overrides)
+                                           align_plan, imagined_frames, method_uses_video, parse_overrides,
+                                           parse_prepare)
 
 STATUS_KEYS = ("cost_total", "cost_video", "cost_goal", "cost_action", "dynamics_violation")
 
@@ -38,6 +42,17 @@ class PlannerNode(Node):
             import torch
 
             torch.set_num_threads(self.p.torch_threads)
+        prebuilt = None
+        setting = parse_prepare(self.p.prepare)
+        if setting is not None:  # before any subscription: sim_node starts once it sees the observation one
+            t0 = time.perf_counter()
+            try:
+                prebuilt = (setting, self.make_planner(*setting))
+            except Exception as exc:  # e.g. no checkpoint: a configuration error, reported as one (exit code 2)
+                raise ValueError(f"prepare {self.p.prepare}: cannot build the planner: "
+                                 f"{type(exc).__name__}: {exc}") from exc
+            seconds = time.perf_counter() - t0
+            self.get_logger().info(f"planner built for {setting[0]} T={setting[1]} in {seconds:.1f} s (prepare)")
         self.lock, self.closing = threading.Lock(), False  # state shared with the worker thread
         self.rejections = node.Rejections(self.get_logger())
         self.task, self.episode, self.plan, self.pending_plan, self.history = None, None, None, None, None
@@ -49,7 +64,7 @@ class PlannerNode(Node):
         self.create_subscription(VideoPlan, "video_plan", self.on_video_plan, qos.LATCHED)
         self.create_subscription(Image, "observation", self.on_image, qos.OBSERVATION)
         self.create_subscription(Proprioception, "proprio", self.on_proprio, qos.OBSERVATION)
-        self.worker = PlanningWorker(self.make_planner, self.on_result, self.on_error)
+        self.worker = PlanningWorker(self.make_planner, self.on_result, self.on_error, prebuilt=prebuilt)
         self.get_logger().info(f"planner {self.p.method} ready (video plan {'needed' if self.needs_video else 'unused'})")
 
     def make_planner(self, env: str, horizon: int):

@@ -32,6 +32,13 @@ def test_a_node_started_by_hand_refuses_an_unknown_parameter(ros_env):
     assert "video_node: unknown parameter(s) sourse" in run.stderr
 
 
+def test_planner_node_refuses_a_bad_prepare_before_it_subscribes(ros_env):
+    run = subprocess.run([sys.executable, str(REPO / "planner_node" / "planner_node.py"), "--ros-args", "-p",
+                          "prepare:=pusht"], env=ros_env, capture_output=True, text=True, timeout=60)
+    assert run.returncode == 2, run.stdout + run.stderr
+    assert "prepare must be env:horizon" in run.stderr
+
+
 def _alive(pid: int) -> bool:
     try:
         os.kill(pid, 0)

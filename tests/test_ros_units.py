@@ -13,7 +13,8 @@ from gvpwm_ros.planning.base import History, PlanResult
 from gvpwm_ros.ros.launch import CONFIG_DIR, parse_config
 from gvpwm_ros.ros.node_params import NODES, PLANNER_NODE, SIM_NODE
 from gvpwm_ros.ros.params import validate
-from gvpwm_ros.ros.planning_worker import Job, ObservationHistory, PlanningWorker, ProblemSpec, method_uses_video
+from gvpwm_ros.ros.planning_worker import (Job, ObservationHistory, PlanningWorker, ProblemSpec, method_uses_video,
+                                           parse_prepare)
 
 
 # --- parameters and configurations -----------------------------------------------------------------------------
@@ -204,6 +205,32 @@ def test_worker_prepares_a_problem_at_once_and_reports_a_failed_build_once():
                                                  "FileNotFoundError: world-model checkpoint x.pt not found", True)]
     finally:
         assert worker.stop(timeout=5)
+
+
+def test_a_prebuilt_planner_serves_its_setting_and_another_is_built():
+    """planner_node's prepare: the planner built at start-up is reset for a task of its setting, not built again."""
+    prebuilt, built = SlowPlanner(), []
+
+    def make(env, horizon):
+        built.append((env, horizon))
+        return SlowPlanner()
+
+    worker = PlanningWorker(make, lambda *a: None, lambda *a: None, prebuilt=(("pusht", 25), prebuilt))
+    try:
+        worker.set_problem(ProblemSpec(1, "pusht", 25, problem="p1"))
+        _wait(lambda: prebuilt.resets == ["p1"])
+        assert built == [] and worker.planner is prebuilt
+        worker.set_problem(ProblemSpec(2, "pusht", 50, problem="p2"))
+        _wait(lambda: built == [("pusht", 50)])
+    finally:
+        assert worker.stop(timeout=5)
+
+
+@pytest.mark.parametrize("text", ["pusht", "pusht:", "maze:25", "pusht:0", "pusht:2.5", "25:pusht"])
+def test_prepare_is_env_colon_horizon(text):
+    assert parse_prepare("") is None and parse_prepare("wall:50") == ("wall", 50)
+    with pytest.raises(ValueError, match="prepare must be env:horizon"):
+        parse_prepare(text)
 
 
 def test_set_overrides_a_parameter_before_the_check():

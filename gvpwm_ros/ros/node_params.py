@@ -60,6 +60,9 @@ PLANNER_NODE = (
           "planner_status one fewer (gvpwm launch sets sim_node + recorder), so a bag holds every command; "
           "lockstep sim_node re-sends unanswered observations"),
     Param("publish_imagined", False, "publish the decoded imagined frames of each GVP-WM solve on imagined"),
+    Param("prepare", "", "build the planner for this env:horizon (e.g. pusht:25) before subscribing to "
+          "observations, so that a compile (planner_overrides {\"compile\": true}) is done before sim_node, "
+          "which waits for this subscription, starts; empty: build it at the first task"),
 )
 
 RECORDER = (

@@ -133,6 +133,17 @@ def method_uses_video(method: str, ablation: str = "", overrides: dict | None = 
     return dataclasses.replace(config, **{k: v for k, v in (overrides or {}).items() if k in known}).uses_video
 
 
+def parse_prepare(text: str) -> tuple[str, int] | None:
+    """planner_node's prepare parameter, "env:horizon", as (env, horizon); None when empty; ValueError otherwise."""
+    if not text:
+        return None
+    env, sep, horizon = text.partition(":")
+    if not sep or env not in ("pusht", "wall") or not horizon.isdigit() or int(horizon) < 1:
+        raise ValueError(f"prepare must be env:horizon with env pusht or wall and a positive horizon, e.g. "
+                         f"pusht:25; got {text!r}")
+    return env, int(horizon)
+
+
 def parse_overrides(text: str) -> dict:
     """planner_node's planner_overrides parameter (a JSON object) as a dict; ValueError with the reason."""
     try:
@@ -161,7 +172,8 @@ class PlanningWorker:
 
     def __init__(self, make_planner: Callable[[str, int], object],
                  on_result: Callable[[Job, PlanResult, float], None], on_error: Callable[[Job, str, str, bool], None],
-                 name: str = "planning-worker") -> None:
+                 name: str = "planning-worker", prebuilt: tuple[tuple[str, int], object] | None = None) -> None:
+        """prebuilt: ((env, horizon), planner) already built for that setting (planner_node's prepare)."""
         self._make_planner, self._on_result, self._on_error = make_planner, on_result, on_error
         self._lock = threading.Condition()
         self._spec: ProblemSpec | None = None
@@ -169,6 +181,8 @@ class PlanningWorker:
         self._stopping = False
         self.busy = False
         self._planner, self._built_for, self._reset_generation, self._failed_generation = None, None, None, None
+        if prebuilt is not None:
+            self._built_for, self._planner = prebuilt
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self._thread.start()
 
