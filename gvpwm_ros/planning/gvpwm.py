@@ -177,8 +177,7 @@ class CompiledGradient:
     @staticmethod
     def _inputs(sub: Subproblem, x: torch.Tensor, lam: torch.Tensor, rho: float) -> tuple[torch.Tensor, ...]:
         rho_t = torch.tensor(rho, dtype=x.dtype, device=x.device)
-        # The targets are a slice of the task's; a copy at offset 0 keeps the offset out of the program's guards.
-        return x.detach(), sub.z_hist, sub.a_hist, sub.video_target.clone(), sub.z_goal, lam, rho_t
+        return x.detach(), sub.z_hist, sub.a_hist, sub.video_target, sub.z_goal, lam, rho_t
 
     def warmup(self, compared: int) -> None:
         """Compile the three programs on zero inputs (n = 3, 2, 1); `compared` is W, the compared latent entries."""
@@ -324,7 +323,9 @@ class GVPWMPlanner(Planner):
 
     def _subproblem(self, history: History, step: int) -> Subproblem:
         z_hist, a_hist = encode_history(self.world_model, history, self.device, self.dtype)
-        return Subproblem(z_hist, a_hist, self.video_targets[step + 1 : self.horizon], self.z_goal)
+        # A copy of the task's targets, at storage offset 0: a slice's offset would be in a compiled gradient's
+        # guards (a recompile per MPC step); copied here once per step, not at each of its Adam steps.
+        return Subproblem(z_hist, a_hist, self.video_targets[step + 1 : self.horizon].clone(), self.z_goal)
 
     def _initialise(self, z_t: torch.Tensor, step: int) -> None:
         """Primal initialisation (Algorithm 1 line 3): Z's visual part from the video plan (or, ablated, the current

@@ -16,6 +16,7 @@ from typing import Callable
 
 import numpy as np
 
+from gvpwm_ros.envs import ENV_NAMES
 from gvpwm_ros.planning.base import History, PlanningProblem, PlanResult
 
 HISTORY = 3  # observations the planner is given, as gvpwm_ros.eval.episode.run_episode gives them
@@ -138,9 +139,9 @@ def parse_prepare(text: str) -> tuple[str, int] | None:
     if not text:
         return None
     env, sep, horizon = text.partition(":")
-    if not sep or env not in ("pusht", "wall") or not horizon.isdigit() or int(horizon) < 1:
-        raise ValueError(f"prepare must be env:horizon with env pusht or wall and a positive horizon, e.g. "
-                         f"pusht:25; got {text!r}")
+    if not sep or env not in ENV_NAMES or not horizon.isdigit() or int(horizon) < 1:
+        raise ValueError(f"prepare must be env:horizon with env one of {', '.join(ENV_NAMES)} and a positive "
+                         f"horizon, e.g. pusht:25; got {text!r}")
     return env, int(horizon)
 
 
