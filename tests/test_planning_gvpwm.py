@@ -546,7 +546,8 @@ def test_execute_k_steps_per_solve():
                                           ("refine_horizon", 0), ("refine_horizon", 2.5),
                                           ("refine_topk", 0), ("refine_topk", 2.5), ("refine_topk", 501),
                                           ("robust_scale", 0.0), ("robust_scale", "big"),
-                                          ("refine_precision", "float16"), ("compile", "yes")])
+                                          ("refine_precision", "float16"), ("compile", "yes"),
+                                          ("refine_carry", 1)])
 def test_bad_config_values_raise_naming_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         GVPWMConfig(**{field: value})

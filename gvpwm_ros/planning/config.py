@@ -109,6 +109,10 @@ class GVPWMConfig:
     """k: the refined head is the mean of the k lowest-cost candidates' heads; 1: the lowest-cost candidate itself
     (the paper). The lowest of C noisy model costs is partly the candidate whose noise the model misjudges most in
     its favour; the mean of the best k keeps the direction they share and averages their noise away."""
+    refine_carry: bool = False
+    """Also rank the last MPC step's refined actions (shifted by the step executed since) as one more candidate.
+    The solve warm-starts from A*, not from the refined plan, so without it each step's refinement draws a fresh
+    plan around the new A*; with it a refined plan that still looks best in the model is kept rather than redrawn."""
 
     # Ablation switches (Appendix B).
     video_init: bool = True
@@ -159,8 +163,9 @@ class GVPWMConfig:
     rounding as it does any 1e-7 change of its input, so single episodes differ as they do between two CPUs."""
 
     def __post_init__(self) -> None:
-        if not isinstance(self.compile, bool):
-            raise ValueError(f"GVPWMConfig.compile must be True or False, got {self.compile!r}")
+        for name in ("compile", "refine_carry"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"GVPWMConfig.{name} must be True or False, got {getattr(self, name)!r}")
         _check_non_negative(self, "lambda_v", "lambda_g", "lambda_r", "random_init_std")
         _check_positive(self, "I_alm", "O_alm", "rho_0", "lr", "K", "C", "sigma2", "refine_topk")
         if self.refine_horizon is not None and not (isinstance(self.refine_horizon, int) and self.refine_horizon > 0):

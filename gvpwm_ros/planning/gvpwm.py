@@ -385,7 +385,10 @@ class GVPWMPlanner(Planner):
             executed = actions.clone()
             if cfg.refine:
                 t0 = time.perf_counter()
-                executed, refine_info = self._refine(sub, Z, actions)
+                carried = None
+                if cfg.refine_carry and self.executed is not None and self.solved_at is not None:
+                    carried = self.executed[step:].clone()  # the last refined plan, shifted by the steps executed
+                executed, refine_info = self._refine(sub, Z, actions, carried)
                 info.update(refine_info, refine_time_s=time.perf_counter() - t0)
         if self.executed is None:
             self.executed = torch.zeros(self.horizon, A, device=self.device, dtype=self.dtype)
@@ -395,18 +398,22 @@ class GVPWMPlanner(Planner):
         return info
 
     @torch.no_grad()
-    def _refine(self, sub: Subproblem, Z: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, dict]:
+    def _refine(self, sub: Subproblem, Z: torch.Tensor, actions: torch.Tensor,
+                carried: torch.Tensor | None = None) -> tuple[torch.Tensor, dict]:
         """Sampling refinement: C candidates, A* and C - 1 draws of N(A*, sigma^2 I) clipped to the bounds, rolled out
         open loop from the real history; the lowest cost wins (never worse than A* in the model): the terminal goal
         cost, or with refine_cost="total" the whole cost C~ of the rollout. With a refine_horizon h shorter than the
         remaining horizon, only the first h actions are perturbed and rolled out, and the terminal target is the
-        solve's own latent plan z*_{t+h} instead of the goal."""
+        solve's own latent plan z*_{t+h} instead of the goal. `carried` (n, A), with refine_carry: the last MPC
+        step's refined actions for the same time steps, ranked as one more candidate (index C)."""
         cfg = self.config
         n = actions.shape[0]
         h = n if cfg.refine_horizon is None else min(cfg.refine_horizon, n)
         head = actions[:h]
         noise = torch.randn((cfg.C - 1, *head.shape), generator=self.generator, device=self.device, dtype=self.dtype)
         heads = torch.cat([head[None], (head + math.sqrt(cfg.sigma2) * noise).clamp(self.low, self.high)])
+        if carried is not None:
+            heads = torch.cat([heads, carried[None, :h]])
         z = rollout(self.world_model, sub.z_hist, sub.a_hist, heads, cfg.refine_precision)[..., : self.W]  # (C, h, W)
         target = sub.z_goal if h == n else Z[h - 1, : self.W]
         costs = goal_cost(z[:, -1], target)
@@ -422,4 +429,5 @@ class GVPWMPlanner(Planner):
             head = heads[torch.topk(costs, cfg.refine_topk, largest=False).indices].mean(0)
         refined = torch.cat([head, actions[h:]])
         return refined, {"refine_index": best, "refine_cost": float(costs[best]), "refine_cost_astar": float(costs[0]),
-                         "refine_horizon": h, "refine_topk": cfg.refine_topk}
+                         "refine_horizon": h, "refine_topk": cfg.refine_topk,
+                         "refine_carried": carried is not None and best == cfg.C}
