@@ -482,6 +482,85 @@ def test_short_refine_horizon_tracks_the_solved_plan_and_keeps_the_tail():
     torch.testing.assert_close(planner._refine(sub, Z, actions)[0], full._refine(sub, Z, actions)[0])
 
 
+def test_carried_refinement_candidate_is_ranked_last_and_wins_only_on_cost():
+    model, sub, Z, actions, _ = tiny_problem()  # n = 2, z_t = [1, 0], goal [2, 3]: no bounded plan reaches it
+    planner = GVPWMPlanner(model, GVPWMConfig(C=4))
+    planner.W, planner.low, planner.high = 2, model.action_low, model.action_high
+    planner.generator = torch.Generator().manual_seed(0)
+    plain, plain_info = planner._refine(sub, Z, actions)
+    # The same draws again (the carried candidate is appended, so the C - 1 noise draws are unchanged).
+    noise = torch.randn((3, *actions.shape), generator=torch.Generator().manual_seed(0))
+    heads = torch.cat([actions[None], (actions + 0.3 ** 0.5 * noise).clamp(model.action_low, model.action_high)])
+    reach = torch.tensor([[0.5, 1.0], [0.5, 1.0]])  # ends at [2, 2], the nearest reachable point: cost 0.5
+    far = torch.tensor([[-1.0, -1.0], [-1.0, -1.0]])  # ends at [-1, -2]: cost 17
+    final = lambda a: sub.z_hist[-1, :2] + a.sum(0)  # z_{t+2} = z_t + a_t + a_{t+1} on the visual entries
+    costs = [float((final(h) - sub.z_goal).pow(2).mean()) for h in heads]
+    assert min(costs) > 0.5  # the precondition: no draw is as good as `reach`
+    for carried, wins in ((reach, True), (far, False)):
+        planner.generator = torch.Generator().manual_seed(0)
+        chosen, info = planner._refine(sub, Z, actions, carried)
+        assert info["refine_carried"] is wins
+        if wins:
+            assert info["refine_index"] == 4 and info["refine_cost"] == pytest.approx(0.5)
+            torch.testing.assert_close(chosen, reach)
+        else:
+            assert info["refine_index"] == plain_info["refine_index"] == int(np.argmin(costs))
+            torch.testing.assert_close(chosen, plain)
+
+
+def test_refine_carry_hands_the_last_refined_plan_shifted_to_the_next_refinement():
+    model = pointmass()
+    planner = GVPWMPlanner(model, dataclasses.replace(FAST, C=8, refine_carry=True))
+    seen, original = [], planner._refine
+
+    def spy(sub, Z, actions, carried=None):
+        seen.append(None if carried is None else carried.clone())
+        return original(sub, Z, actions, carried)
+
+    planner._refine = spy
+    planner.reset(PlanningProblem(goal_image=frame(visual([1, 1])), horizon=3,
+                                  video_plan=straight_video([0, 0], [1, 1], 3)))
+    sim, executed = ToySim(model, [0, 0, 3]), []
+    for t in range(3):
+        result = planner.plan(sim.history(), t)
+        executed.append(planner.executed.clone())
+        sim.step(result.actions)
+    assert seen[0] is None  # nothing refined yet at the first step
+    for t in (1, 2):
+        torch.testing.assert_close(seen[t], executed[t - 1][t:])  # the previous step's refined tail
+
+
+def test_commit_final_runs_the_first_goal_ranked_pick_open_loop():
+    model = pointmass()
+    cfg = dataclasses.replace(FAST, C=8, refine_horizon=2, commit_final=True)
+    planner = GVPWMPlanner(model, cfg)
+    planner.reset(PlanningProblem(goal_image=frame(visual([1, 1])), horizon=4,
+                                  video_plan=straight_video([0, 0], [1, 1], 4)))
+    sim, infos, chunks = ToySim(model, [0, 0, 3]), [], []
+    for t in range(4):
+        result = planner.plan(sim.history(), t)
+        infos.append(result.info)
+        chunks.append(result.actions)
+        if t == 2:
+            pick = planner.executed[3].clone()  # the pick's second step, ranked by the goal at n = 2
+            candidates = planner.last_refinement
+        sim.step(result.actions)
+    # Re-planned while the rollouts stop short of the end (n = 4, 3: against z*), and at n = 2 (the goal); not at 1.
+    assert [i["replanned"] for i in infos] == [True, True, True, False]
+    assert [i.get("refine_horizon") for i in infos[:3]] == [2, 2, 2]
+    assert candidates["heads"].shape == (8, 2, 2) and candidates["costs"].shape == (8,)
+    with torch.no_grad():
+        raw = model.denormalize_actions(pick).numpy().reshape(chunks[3].shape)
+    np.testing.assert_allclose(chunks[3], raw)
+
+
+def test_commit_final_needs_a_refine_horizon():
+    with pytest.raises(ValueError, match="commit_final needs the refinement with a refine_horizon"):
+        GVPWMConfig(commit_final=True)
+    with pytest.raises(ValueError, match="commit_final"):
+        GVPWMConfig(commit_final=True, refine_horizon=5, refine=False)
+
+
 def test_top_k_refinement_executes_the_mean_of_the_k_best_heads():
     model, sub, Z, actions, _ = tiny_problem()
     picks = {}
@@ -547,7 +626,7 @@ def test_execute_k_steps_per_solve():
                                           ("refine_topk", 0), ("refine_topk", 2.5), ("refine_topk", 501),
                                           ("robust_scale", 0.0), ("robust_scale", "big"),
                                           ("refine_precision", "float16"), ("compile", "yes"),
-                                          ("refine_carry", 1)])
+                                          ("refine_carry", 1), ("commit_final", "no")])
 def test_bad_config_values_raise_naming_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         GVPWMConfig(**{field: value})

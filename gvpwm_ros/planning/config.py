@@ -113,6 +113,9 @@ class GVPWMConfig:
     """Also rank the last MPC step's refined actions (shifted by the step executed since) as one more candidate.
     The solve warm-starts from A*, not from the refined plan, so without it each step's refinement draws a fresh
     plan around the new A*; with it a refined plan that still looks best in the model is kept rather than redrawn."""
+    commit_final: bool = False
+    """Stop re-planning once the refinement's rollouts reach the end (remaining steps <= refine_horizon, where it
+    ranks by the goal): the pick of that MPC step runs open loop to the end. Needs refine_horizon."""
 
     # Ablation switches (Appendix B).
     video_init: bool = True
@@ -163,7 +166,7 @@ class GVPWMConfig:
     rounding as it does any 1e-7 change of its input, so single episodes differ as they do between two CPUs."""
 
     def __post_init__(self) -> None:
-        for name in ("compile", "refine_carry"):
+        for name in ("compile", "refine_carry", "commit_final"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"GVPWMConfig.{name} must be True or False, got {getattr(self, name)!r}")
         _check_non_negative(self, "lambda_v", "lambda_g", "lambda_r", "random_init_std")
@@ -171,6 +174,9 @@ class GVPWMConfig:
         if self.refine_horizon is not None and not (isinstance(self.refine_horizon, int) and self.refine_horizon > 0):
             raise ValueError(f"GVPWMConfig.refine_horizon must be a positive int or None, got {self.refine_horizon!r}")
         _check_action_limit(self)
+        if self.commit_final and (self.refine_horizon is None or not self.refine):
+            raise ValueError("GVPWMConfig.commit_final needs the refinement with a refine_horizon (it commits to "
+                             "the pick of the first MPC step whose rollouts reach the goal)")
         for name in ("I_alm", "O_alm", "K", "C", "refine_topk"):
             if not isinstance(getattr(self, name), int):
                 raise ValueError(f"GVPWMConfig.{name} must be an int, got {getattr(self, name)!r}")

@@ -237,6 +237,8 @@ class GVPWMPlanner(Planner):
         """The compiled L_rho gradient (config.compile, where compiling works); None: the eager one."""
         self.compile_s = 0.0
         """Seconds spent compiling it, here at construction (0 without config.compile)."""
+        self.last_refinement: dict | None = None
+        """The last refinement's candidates: heads (C, h, A) bounded normalised actions and their costs (C,)."""
         if self.config.compile:
             self._compile()
 
@@ -278,6 +280,7 @@ class GVPWMPlanner(Planner):
         self.solved_at: int | None = None
         self.executed: torch.Tensor | None = None  # (T, A) actions to execute per absolute step, from the last solve
         self.solution = None
+        self.last_refinement = None
 
     @torch.no_grad()
     def _compared(self, frames: np.ndarray) -> torch.Tensor:
@@ -317,9 +320,12 @@ class GVPWMPlanner(Planner):
         return PlanResult(actions=raw.detach().cpu().numpy().reshape(self.world_model.frameskip, -1), info=info)
 
     def _needs_solve(self, step: int) -> bool:
+        cfg = self.config
         if self.solved_at is None or step < self.solved_at:
             return True
-        return self.config.mpc and step - self.solved_at >= self.config.K
+        if cfg.commit_final and self.horizon - self.solved_at <= cfg.refine_horizon:
+            return False  # the refinement ranked by the goal over all that is left: its pick runs open loop
+        return cfg.mpc and step - self.solved_at >= cfg.K
 
     def _subproblem(self, history: History, step: int) -> Subproblem:
         z_hist, a_hist = encode_history(self.world_model, history, self.device, self.dtype)
@@ -428,6 +434,7 @@ class GVPWMPlanner(Planner):
         else:  # the mean of the k best heads (inside the bounds: a mean of points in the box)
             head = heads[torch.topk(costs, cfg.refine_topk, largest=False).indices].mean(0)
         refined = torch.cat([head, actions[h:]])
+        self.last_refinement = {"heads": heads, "costs": costs}  # for analysis (bench/refine_candidates.py)
         return refined, {"refine_index": best, "refine_cost": float(costs[best]), "refine_cost_astar": float(costs[0]),
                          "refine_horizon": h, "refine_topk": cfg.refine_topk,
                          "refine_carried": carried is not None and best == cfg.C}

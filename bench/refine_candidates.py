@@ -1,0 +1,120 @@
+"""Does the world model rank the sampling refinement's candidates the way the simulator would, near the end?
+
+In the last MPC steps of a Push-T episode the refinement rolls each of its C candidates out over the whole remaining
+horizon (refine_horizon >= n) and keeps the one whose predicted final latent is nearest the goal image's. This runs
+GVP-WM on some tasks and, at the MPC step with --remaining model steps left, executes every candidate in a copy of
+the simulator from the episode's real state, then scores it with the published test (joint agent and block position
+error, block angle error). It reports, per task: the rank correlation (Spearman) of the model's cost with the real
+position error; the real errors of A* (candidate 0) and of the pick; the real success share over all candidates
+and over the model's best ten; and the mean |action| (normalised) of A* and of the pick. The episode itself goes on
+as the planner planned it, and its end is reported too.
+
+    .venv/bin/python bench/refine_candidates.py --tasks 38,2,15,3,4 --remaining 5,2 \
+        --overrides '{"compile": true}' --out results/bench/refine_candidates_T25.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from gvpwm_ros.data.tasks import load_taskset
+from gvpwm_ros.envs import pusht_geometry as geo
+from gvpwm_ros.eval.episode import HISTORY, make_problem
+from gvpwm_ros.planning.base import History
+from gvpwm_ros.planning.factory import make_planner
+
+
+def ranks(x: np.ndarray) -> np.ndarray:
+    return np.argsort(np.argsort(x)).astype(np.float64)
+
+
+def spearman(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.corrcoef(ranks(a), ranks(b))[0, 1])
+
+
+def real_outcomes(task, state: np.ndarray, chunks: np.ndarray) -> np.ndarray:
+    """(C, 3) position error, angle error (deg) and success of executing each candidate's raw (h, k, 2) actions."""
+    goal, out = np.asarray(task.goal_state), []
+    for candidate in chunks:
+        env = task.make_env(16)  # physics only: the resolution is the rendered observation's
+        env.set_state(state)
+        for action in candidate.reshape(-1, 2):
+            env.step(action)
+        s = env.get_state()
+        position, angle = geo.pusht_errors(s, goal)
+        out.append((position, np.degrees(angle), geo.pusht_success(s, goal)))
+    return np.asarray(out, dtype=np.float64)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--horizon", type=int, default=25)
+    parser.add_argument("--tasks", default="0,1,2", help="task indices in the shipped Push-T task set")
+    parser.add_argument("--remaining", default="5", help="model steps left at the analysed MPC steps (comma list)")
+    parser.add_argument("--preset", default="tuned")
+    parser.add_argument("--overrides", default="{}", help="GVPWMConfig fields as JSON, e.g. '{\"compile\": true}'")
+    parser.add_argument("--out", help="JSON file for the figures")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    remaining = sorted({int(x) for x in args.remaining.split(",")}, reverse=True)
+    tasks = load_taskset("pusht", args.horizon, verify=0)[0]
+    planner = make_planner("gvpwm", "pusht", args.horizon, preset=args.preset, overrides=json.loads(args.overrides))
+    h_max = planner.config.refine_horizon or args.horizon
+    if not planner.config.refine or max(remaining) > h_max:
+        raise SystemExit(f"--remaining must be <= the refinement horizon ({h_max}) with the refinement on")
+    wm, rows = planner.world_model, []
+    for i in (int(x) for x in args.tasks.split(",")):
+        task = tasks[i]
+        env, k = task.make_env(wm.cfg.resolution), task.frameskip
+        planner.reset(make_problem(task, "oracle", wm.cfg.resolution))
+        obs = env.observe()
+        pixels, proprio, actions, info = [obs["pixels"]], [obs["proprio"]], [], {}
+        for step in range(task.horizon):
+            history = History(np.stack(pixels[-HISTORY:]), np.stack(proprio[-HISTORY:]),
+                              np.stack(actions[-(HISTORY - 1):]) if actions else np.zeros((0, k, 2)))
+            state = env.get_state()
+            result = planner.plan(history, step)
+            n = task.horizon - step
+            if n in remaining:
+                cands = planner.last_refinement
+                with torch.no_grad():
+                    chunks = wm.denormalize_actions(cands["heads"]).numpy()
+                real = real_outcomes(task, state, chunks)
+                cost = cands["costs"].numpy()
+                best, top = int(cost.argmin()), np.argsort(cost)[:10]
+                norm = cands["heads"].abs().mean(dim=(1, 2)).numpy()
+                row = {"task": i, "task_id": task.task_id, "remaining": n, "candidates": len(cost),
+                       "spearman_cost_vs_real_error": spearman(cost, real[:, 0]),
+                       "astar_real": real[0].tolist(), "pick_real": real[best].tolist(), "pick_index": best,
+                       "top10_real_error_median": float(np.median(real[top, 0])),
+                       "real_success_share_all": float(real[:, 2].mean()),
+                       "real_success_share_top10": float(real[top, 2].mean()),
+                       "mean_abs_action_astar": float(norm[0]), "mean_abs_action_pick": float(norm[best])}
+                rows.append(row)
+                print(f"task {i:2d} n={n}: spearman {row['spearman_cost_vs_real_error']:+.2f}; real error A* "
+                      f"{real[0, 0]:5.1f} ({real[0, 1]:4.1f} deg), pick {real[best, 0]:5.1f} ({real[best, 1]:4.1f} "
+                      f"deg); top-10 median {row['top10_real_error_median']:5.1f}; real success share all "
+                      f"{row['real_success_share_all']:.2f}, top-10 {row['real_success_share_top10']:.2f}; |a| A* "
+                      f"{norm[0]:.2f}, pick {norm[best]:.2f}", flush=True)
+            for a in np.asarray(result.actions, np.float64):
+                obs, _, _, _, info = env.step(a)
+            pixels.append(obs["pixels"])
+            proprio.append(obs["proprio"])
+            actions.append(np.asarray(result.actions))
+        end = {"task": i, "end": True, "success": bool(info["success"]), "position_error": info["position_error"]}
+        rows.append(end)
+        print(f"task {i:2d} episode end: success {end['success']}, position error {end['position_error']:.1f}")
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(json.dumps({"preset": args.preset, "overrides": json.loads(args.overrides),
+                                              "horizon": args.horizon, "rows": rows}, indent=1))
+        print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
