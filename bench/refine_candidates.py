@@ -37,6 +37,12 @@ def spearman(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.corrcoef(ranks(a), ranks(b))[0, 1])
 
 
+def medoid(heads: torch.Tensor, members: np.ndarray) -> int:
+    """The member (an index into heads) nearest all the others: the least squared distance to them, summed."""
+    x = heads[torch.as_tensor(members)].flatten(1)
+    return int(members[int(torch.cdist(x, x).pow(2).sum(1).argmin())])
+
+
 def real_outcomes(task, state: np.ndarray, chunks: np.ndarray) -> np.ndarray:
     """(C, 3) position error, angle error (deg) and success of executing each candidate's raw (h, k, 2) actions."""
     goal, out = np.asarray(task.goal_state), []
@@ -95,12 +101,16 @@ def main() -> None:
                        "real_success_share_all": float(real[:, 2].mean()),
                        "real_success_share_top10": float(real[top, 2].mean()),
                        "mean_abs_action_astar": float(norm[0]), "mean_abs_action_pick": float(norm[best])}
+                for k in (5, 10, 20):  # other rules for the pick, scored in the simulator
+                    m = medoid(cands["heads"], np.argsort(cost)[:k])
+                    row[f"medoid{k}_real"] = real[m].tolist()
+                    row[f"top{k}_real_success_share"] = float(real[np.argsort(cost)[:k], 2].mean())
                 rows.append(row)
                 print(f"task {i:2d} n={n}: spearman {row['spearman_cost_vs_real_error']:+.2f}; real error A* "
                       f"{real[0, 0]:5.1f} ({real[0, 1]:4.1f} deg), pick {real[best, 0]:5.1f} ({real[best, 1]:4.1f} "
                       f"deg); top-10 median {row['top10_real_error_median']:5.1f}; real success share all "
                       f"{row['real_success_share_all']:.2f}, top-10 {row['real_success_share_top10']:.2f}; |a| A* "
-                      f"{norm[0]:.2f}, pick {norm[best]:.2f}", flush=True)
+                      f"{norm[0]:.2f}, pick {norm[best]:.2f}; medoid of the best 10: {row['medoid10_real'][0]:5.1f}", flush=True)
             for a in np.asarray(result.actions, np.float64):
                 obs, _, _, _, info = env.step(a)
             pixels.append(obs["pixels"])
@@ -109,9 +119,16 @@ def main() -> None:
         end = {"task": i, "end": True, "success": bool(info["success"]), "position_error": info["position_error"]}
         rows.append(end)
         print(f"task {i:2d} episode end: success {end['success']}, position error {end['position_error']:.1f}")
+    states = [r for r in rows if "pick_real" in r]
+    summary = {"states": len(states), "astar_real_success": float(np.mean([r["astar_real"][2] for r in states])),
+               "pick_real_success": float(np.mean([r["pick_real"][2] for r in states]))}
+    for k in (5, 10, 20):
+        summary[f"medoid{k}_real_success"] = float(np.mean([r[f"medoid{k}_real"][2] for r in states]))
+        summary[f"top{k}_real_success_share"] = float(np.mean([r[f"top{k}_real_success_share"] for r in states]))
+    print("over the analysed states, success if the rest ran open loop:", json.dumps(summary))
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(json.dumps({"preset": args.preset, "overrides": json.loads(args.overrides),
+        Path(args.out).write_text(json.dumps({"preset": args.preset, "summary": summary, "overrides": json.loads(args.overrides),
                                               "horizon": args.horizon, "rows": rows}, indent=1))
         print(f"wrote {args.out}")
 

@@ -484,7 +484,7 @@ def test_short_refine_horizon_tracks_the_solved_plan_and_keeps_the_tail():
 
 def test_carried_refinement_candidate_is_ranked_last_and_wins_only_on_cost():
     model, sub, Z, actions, _ = tiny_problem()  # n = 2, z_t = [1, 0], goal [2, 3]: no bounded plan reaches it
-    planner = GVPWMPlanner(model, GVPWMConfig(C=4))
+    planner = GVPWMPlanner(model, GVPWMConfig(C=4, refine_carry="candidate"))
     planner.W, planner.low, planner.high = 2, model.action_low, model.action_high
     planner.generator = torch.Generator().manual_seed(0)
     plain, plain_info = planner._refine(sub, Z, actions)
@@ -508,9 +508,23 @@ def test_carried_refinement_candidate_is_ranked_last_and_wins_only_on_cost():
             torch.testing.assert_close(chosen, plain)
 
 
+def test_centred_refinement_draws_around_the_carried_plan():
+    model, sub, Z, actions, _ = tiny_problem()
+    planner = GVPWMPlanner(model, GVPWMConfig(C=4, refine_carry="centre"))
+    planner.W, planner.low, planner.high = 2, model.action_low, model.action_high
+    planner.generator = torch.Generator().manual_seed(0)
+    carried = torch.tensor([[0.5, 0.5], [-0.5, 0.0]])
+    planner._refine(sub, Z, actions, carried)
+    heads = planner.last_refinement["heads"]
+    noise = torch.randn((3, *actions.shape), generator=torch.Generator().manual_seed(0))
+    torch.testing.assert_close(heads[0], actions)  # A* is still candidate 0
+    torch.testing.assert_close(heads[1:4], (carried + 0.3 ** 0.5 * noise).clamp(model.action_low, model.action_high))
+    torch.testing.assert_close(heads[4], carried)  # and the carried plan itself the last one
+
+
 def test_refine_carry_hands_the_last_refined_plan_shifted_to_the_next_refinement():
     model = pointmass()
-    planner = GVPWMPlanner(model, dataclasses.replace(FAST, C=8, refine_carry=True))
+    planner = GVPWMPlanner(model, dataclasses.replace(FAST, C=8, refine_carry="candidate"))
     seen, original = [], planner._refine
 
     def spy(sub, Z, actions, carried=None):
@@ -626,7 +640,7 @@ def test_execute_k_steps_per_solve():
                                           ("refine_topk", 0), ("refine_topk", 2.5), ("refine_topk", 501),
                                           ("robust_scale", 0.0), ("robust_scale", "big"),
                                           ("refine_precision", "float16"), ("compile", "yes"),
-                                          ("refine_carry", 1), ("commit_final", "no")])
+                                          ("refine_carry", True), ("commit_final", "no")])
 def test_bad_config_values_raise_naming_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         GVPWMConfig(**{field: value})

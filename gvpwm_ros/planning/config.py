@@ -13,6 +13,7 @@ from dataclasses import dataclass
 ACTION_PARAMS = ("tanh", "clip")
 ALIGNMENTS = ("cosine", "mse")
 REFINE_COSTS = ("goal", "total")
+REFINE_CARRY = ("none", "candidate", "centre")
 PRECISIONS = ("float32", "bfloat16")
 """Rollout matmul precisions (planning.common.rollout): "bfloat16" autocasts the predictor, the latents stay float32."""
 GD_OPTIMIZERS = ("adam", "sgd")
@@ -109,10 +110,13 @@ class GVPWMConfig:
     """k: the refined head is the mean of the k lowest-cost candidates' heads; 1: the lowest-cost candidate itself
     (the paper). The lowest of C noisy model costs is partly the candidate whose noise the model misjudges most in
     its favour; the mean of the best k keeps the direction they share and averages their noise away."""
-    refine_carry: bool = False
-    """Also rank the last MPC step's refined actions (shifted by the step executed since) as one more candidate.
-    The solve warm-starts from A*, not from the refined plan, so without it each step's refinement draws a fresh
-    plan around the new A*; with it a refined plan that still looks best in the model is kept rather than redrawn."""
+    refine_carry: str = "none"
+    """What the refinement keeps of the last MPC step's refined actions (shifted by the step executed since).
+    The solve warm-starts from A*, not from the refined plan, so by default ("none") each step's refinement draws a
+    fresh plan around the new A*. "candidate": the carried plan is ranked as one more candidate (index C), so a
+    refined plan that still looks best in the model is kept rather than redrawn. "centre": also draw the C - 1
+    perturbations around it instead of around A* (A* stays candidate 0), a sampling distribution warm-started
+    across MPC steps."""
     commit_final: bool = False
     """Stop re-planning once the refinement's rollouts reach the end (remaining steps <= refine_horizon, where it
     ranks by the goal): the pick of that MPC step runs open loop to the end. Needs refine_horizon."""
@@ -166,7 +170,7 @@ class GVPWMConfig:
     rounding as it does any 1e-7 change of its input, so single episodes differ as they do between two CPUs."""
 
     def __post_init__(self) -> None:
-        for name in ("compile", "refine_carry", "commit_final"):
+        for name in ("compile", "commit_final"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"GVPWMConfig.{name} must be True or False, got {getattr(self, name)!r}")
         _check_non_negative(self, "lambda_v", "lambda_g", "lambda_r", "random_init_std")
@@ -191,6 +195,7 @@ class GVPWMConfig:
         _check_choice(self, "action_param", ACTION_PARAMS)
         _check_choice(self, "refine_cost", REFINE_COSTS)
         _check_choice(self, "refine_precision", PRECISIONS)
+        _check_choice(self, "refine_carry", REFINE_CARRY)
         _check_choice(self, "alignment", ALIGNMENTS)
         if self.robust_scale is not None:
             if not (isinstance(self.robust_scale, (int, float)) and self.robust_scale > 0):

@@ -392,7 +392,7 @@ class GVPWMPlanner(Planner):
             if cfg.refine:
                 t0 = time.perf_counter()
                 carried = None
-                if cfg.refine_carry and self.executed is not None and self.solved_at is not None:
+                if cfg.refine_carry != "none" and self.executed is not None and self.solved_at is not None:
                     carried = self.executed[step:].clone()  # the last refined plan, shifted by the steps executed
                 executed, refine_info = self._refine(sub, Z, actions, carried)
                 info.update(refine_info, refine_time_s=time.perf_counter() - t0)
@@ -411,13 +411,15 @@ class GVPWMPlanner(Planner):
         cost, or with refine_cost="total" the whole cost C~ of the rollout. With a refine_horizon h shorter than the
         remaining horizon, only the first h actions are perturbed and rolled out, and the terminal target is the
         solve's own latent plan z*_{t+h} instead of the goal. `carried` (n, A), with refine_carry: the last MPC
-        step's refined actions for the same time steps, ranked as one more candidate (index C)."""
+        step's refined actions for the same time steps, ranked as one more candidate (index C), and with
+        refine_carry="centre" also the centre of the C - 1 draws."""
         cfg = self.config
         n = actions.shape[0]
         h = n if cfg.refine_horizon is None else min(cfg.refine_horizon, n)
         head = actions[:h]
+        centre = carried[:h] if carried is not None and cfg.refine_carry == "centre" else head
         noise = torch.randn((cfg.C - 1, *head.shape), generator=self.generator, device=self.device, dtype=self.dtype)
-        heads = torch.cat([head[None], (head + math.sqrt(cfg.sigma2) * noise).clamp(self.low, self.high)])
+        heads = torch.cat([head[None], (centre + math.sqrt(cfg.sigma2) * noise).clamp(self.low, self.high)])
         if carried is not None:
             heads = torch.cat([heads, carried[None, :h]])
         z = rollout(self.world_model, sub.z_hist, sub.a_hist, heads, cfg.refine_precision)[..., : self.W]  # (C, h, W)
