@@ -591,6 +591,16 @@ def test_top_k_refinement_executes_the_mean_of_the_k_best_heads():
     torch.testing.assert_close(picks[1][0][:1], heads[order[0]])
     torch.testing.assert_close(picks[4][0][:1], heads[order[:4]].mean(0))
     torch.testing.assert_close(picks[4][0][1:], actions[1:])  # the tail stays A*'s
+    # The medoid rule executes the one of the best 4 nearest the other three, and reports it.
+    planner = GVPWMPlanner(model, GVPWMConfig(C=32, refine_horizon=1, refine_topk=4, refine_topk_rule="medoid"))
+    planner.W, planner.generator = 2, torch.Generator().manual_seed(0)
+    planner.low, planner.high = model.action_low, model.action_high
+    chosen, info = planner._refine(sub, Z, actions)
+    best4 = heads[order[:4]].flatten(1)
+    spread = [float(sum((a - b).pow(2).sum() for b in best4)) for a in best4]
+    medoid = int(order[int(np.argmin(spread))])
+    assert info["refine_index"] == medoid
+    torch.testing.assert_close(chosen[:1], heads[medoid])
     assert picks[4][1]["refine_index"] == picks[1][1]["refine_index"] == int(order[0])
     assert picks[4][1]["refine_topk"] == 4
 
@@ -640,7 +650,8 @@ def test_execute_k_steps_per_solve():
                                           ("refine_topk", 0), ("refine_topk", 2.5), ("refine_topk", 501),
                                           ("robust_scale", 0.0), ("robust_scale", "big"),
                                           ("refine_precision", "float16"), ("compile", "yes"),
-                                          ("refine_carry", True), ("commit_final", "no")])
+                                          ("refine_carry", True), ("commit_final", "no"),
+                                          ("refine_topk_rule", "median")])
 def test_bad_config_values_raise_naming_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         GVPWMConfig(**{field: value})

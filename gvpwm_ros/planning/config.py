@@ -14,6 +14,7 @@ ACTION_PARAMS = ("tanh", "clip")
 ALIGNMENTS = ("cosine", "mse")
 REFINE_COSTS = ("goal", "total")
 REFINE_CARRY = ("none", "candidate", "centre")
+TOPK_RULES = ("mean", "medoid")
 PRECISIONS = ("float32", "bfloat16")
 """Rollout matmul precisions (planning.common.rollout): "bfloat16" autocasts the predictor, the latents stay float32."""
 GD_OPTIMIZERS = ("adam", "sgd")
@@ -110,6 +111,9 @@ class GVPWMConfig:
     """k: the refined head is the mean of the k lowest-cost candidates' heads; 1: the lowest-cost candidate itself
     (the paper). The lowest of C noisy model costs is partly the candidate whose noise the model misjudges most in
     its favour; the mean of the best k keeps the direction they share and averages their noise away."""
+    refine_topk_rule: str = "mean"
+    """How the k best heads make the executed one (refine_topk > 1): "mean", their average, or "medoid", the one of
+    them nearest all the others (least summed squared distance), a candidate the model has rolled out itself."""
     refine_carry: str = "none"
     """What the refinement keeps of the last MPC step's refined actions (shifted by the step executed since).
     The solve warm-starts from A*, not from the refined plan, so by default ("none") each step's refinement draws a
@@ -196,6 +200,7 @@ class GVPWMConfig:
         _check_choice(self, "refine_cost", REFINE_COSTS)
         _check_choice(self, "refine_precision", PRECISIONS)
         _check_choice(self, "refine_carry", REFINE_CARRY)
+        _check_choice(self, "refine_topk_rule", TOPK_RULES)
         _check_choice(self, "alignment", ALIGNMENTS)
         if self.robust_scale is not None:
             if not (isinstance(self.robust_scale, (int, float)) and self.robust_scale > 0):

@@ -433,8 +433,14 @@ class GVPWMPlanner(Planner):
         best = int(costs.argmin())
         if cfg.refine_topk == 1:
             head = heads[best]
-        else:  # the mean of the k best heads (inside the bounds: a mean of points in the box)
-            head = heads[torch.topk(costs, cfg.refine_topk, largest=False).indices].mean(0)
+        else:
+            top = torch.topk(costs, cfg.refine_topk, largest=False).indices
+            if cfg.refine_topk_rule == "mean":  # inside the bounds: a mean of points in the box
+                head = heads[top].mean(0)
+            else:  # the medoid: the one of the k nearest all the others; it is the candidate reported
+                x = heads[top].flatten(1)
+                best = int(top[torch.cdist(x, x).pow(2).sum(1).argmin()])
+                head = heads[best]
         refined = torch.cat([head, actions[h:]])
         self.last_refinement = {"heads": heads, "costs": costs}  # for analysis (bench/refine_candidates.py)
         return refined, {"refine_index": best, "refine_cost": float(costs[best]), "refine_cost_astar": float(costs[0]),
