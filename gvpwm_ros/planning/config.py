@@ -113,17 +113,25 @@ class GVPWMConfig:
     its favour; the mean of the best k keeps the direction they share and averages their noise away."""
     refine_topk_rule: str = "mean"
     """How the k best heads make the executed one (refine_topk > 1): "mean", their average, or "medoid", the one of
-    them nearest all the others (least summed squared distance), a candidate the model has rolled out itself."""
+    them nearest all the others (least summed squared distance), a candidate the model has rolled out itself.
+    Push-T, compiled tuned preset with refine_topk = 10: T=25 281/350 over seven seeds against 255/350 (paired
+    p = 0.007; the four seeds run to check the first three, alone: p = 0.24), T=50 35/50 against 36/50, MB-5
+    37/50 against 36/50, MB-10 34/50 against 33/50 (results/eval/COMMANDS.md, session 21). Not in the preset:
+    the gain is at T=25 with the oracle video only, and there the later seeds found less of it."""
     refine_carry: str = "none"
     """What the refinement keeps of the last MPC step's refined actions (shifted by the step executed since).
     The solve warm-starts from A*, not from the refined plan, so by default ("none") each step's refinement draws a
     fresh plan around the new A*. "candidate": the carried plan is ranked as one more candidate (index C), so a
     refined plan that still looks best in the model is kept rather than redrawn. "centre": also draw the C - 1
     perturbations around it instead of around A* (A* stays candidate 0), a sampling distribution warm-started
-    across MPC steps."""
+    across MPC steps. Push-T T=25, compiled preset, all 50 tasks: "candidate" 187/250 over five seeds against
+    179/250 (paired p = 0.36), "centre" 264/350 over seven against 255/350 (p = 0.42); neither is told apart from "none"
+    (results/eval/COMMANDS.md, session 21)."""
     commit_final: bool = False
     """Stop re-planning once the refinement's rollouts reach the end (remaining steps <= refine_horizon, where it
-    ranks by the goal): the pick of that MPC step runs open loop to the end. Needs refine_horizon."""
+    ranks by the goal): the pick of that MPC step runs open loop to the end. Needs refine_horizon. Push-T T=25,
+    compiled preset: 88/150 over three seeds against 103/150 (paired p = 0.028), so re-planning in the last steps
+    helps more than it hurts, although half the failures lose the block there (bench/deviation_by_step.py)."""
 
     # Ablation switches (Appendix B).
     video_init: bool = True
