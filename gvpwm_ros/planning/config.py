@@ -114,10 +114,10 @@ class GVPWMConfig:
     refine_topk_rule: str = "mean"
     """How the k best heads make the executed one (refine_topk > 1): "mean", their average, or "medoid", the one of
     them nearest all the others (least summed squared distance), a candidate the model has rolled out itself.
-    Push-T, compiled tuned preset with refine_topk = 10: T=25 281/350 over seven seeds against 255/350 (paired
-    p = 0.007; the four seeds run to check the first three, alone: p = 0.24), T=50 35/50 against 36/50, MB-5
-    37/50 against 36/50, MB-10 34/50 against 33/50 (results/eval/COMMANDS.md, session 21). Not in the preset:
-    the gain is at T=25 with the oracle video only, and there the later seeds found less of it."""
+    Push-T, compiled tuned preset with refine_topk = 10: T=25 361/450 over nine seeds against 338/450, but the
+    six seeds run to check the first three found 241/300 against 235/300 (paired p = 0.56); T=50 35/50 against
+    36/50, MB-5 37/50 against 36/50, MB-10 34/50 against 33/50 (results/eval/COMMANDS.md, session 21). Not told
+    apart from the paper's single best, which the presets keep."""
     refine_carry: str = "none"
     """What the refinement keeps of the last MPC step's refined actions (shifted by the step executed since).
     The solve warm-starts from A*, not from the refined plan, so by default ("none") each step's refinement draws a
