@@ -22,10 +22,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from gvpwm_ros.data.planner_rollouts import replay_episode
 from gvpwm_ros.data.tasks import load_taskset
 from gvpwm_ros.envs import pusht_geometry as geo
-from gvpwm_ros.eval.episode import HISTORY, make_problem
-from gvpwm_ros.planning.base import History
+from gvpwm_ros.eval.episode import run_episode
 from gvpwm_ros.planning.factory import make_planner
 
 
@@ -46,8 +46,8 @@ def medoid(heads: torch.Tensor, members: np.ndarray) -> int:
 def real_outcomes(task, state: np.ndarray, chunks: np.ndarray) -> np.ndarray:
     """(C, 3) position error, angle error (deg) and success of executing each candidate's raw (h, k, 2) actions."""
     goal, out = np.asarray(task.goal_state), []
+    env = task.make_env(16)  # physics only: the resolution is the rendered observation's
     for candidate in chunks:
-        env = task.make_env(16)  # physics only: the resolution is the rendered observation's
         env.set_state(state)
         for action in candidate.reshape(-1, 2):
             env.step(action)
@@ -55,6 +55,24 @@ def real_outcomes(task, state: np.ndarray, chunks: np.ndarray) -> np.ndarray:
         position, angle = geo.pusht_errors(s, goal)
         out.append((position, np.degrees(angle), geo.pusht_success(s, goal)))
     return np.asarray(out, dtype=np.float64)
+
+
+def episode_refinements(task, planner, remaining: list[int]) -> tuple[dict, dict[int, dict]]:
+    """Run one evaluation episode; return its record and, per analysed MPC step, the refinement's candidates."""
+    captured, plan = {}, planner.plan
+
+    def spy(history, step):
+        result = plan(history, step)
+        if task.horizon - step in remaining:
+            captured[step] = planner.last_refinement
+        return result
+
+    planner.plan = spy
+    try:
+        record = run_episode(task, planner, resolution=planner.world_model.cfg.resolution)
+    finally:
+        del planner.plan  # the class's method again
+    return record, captured
 
 
 def main() -> None:
@@ -76,47 +94,36 @@ def main() -> None:
     wm, rows = planner.world_model, []
     for i in (int(x) for x in args.tasks.split(",")):
         task = tasks[i]
-        env, k = task.make_env(wm.cfg.resolution), task.frameskip
-        planner.reset(make_problem(task, "oracle", wm.cfg.resolution))
-        obs = env.observe()
-        pixels, proprio, actions, info = [obs["pixels"]], [obs["proprio"]], [], {}
-        for step in range(task.horizon):
-            history = History(np.stack(pixels[-HISTORY:]), np.stack(proprio[-HISTORY:]),
-                              np.stack(actions[-(HISTORY - 1):]) if actions else np.zeros((0, k, 2)))
-            state = env.get_state()
-            result = planner.plan(history, step)
+        record, captured = episode_refinements(task, planner, remaining)
+        # The env state at each analysed step: the episode's executed actions replayed (the env is deterministic).
+        states = replay_episode(task, np.asarray(record["actions"]), 16)["state"]
+        for step, cands in sorted(captured.items()):
             n = task.horizon - step
-            if n in remaining:
-                cands = planner.last_refinement
-                with torch.no_grad():
-                    chunks = wm.denormalize_actions(cands["heads"]).numpy()
-                real = real_outcomes(task, state, chunks)
-                cost = cands["costs"].numpy()
-                best, top = int(cost.argmin()), np.argsort(cost)[:10]
-                norm = cands["heads"].abs().mean(dim=(1, 2)).numpy()
-                row = {"task": i, "task_id": task.task_id, "remaining": n, "candidates": len(cost),
-                       "spearman_cost_vs_real_error": spearman(cost, real[:, 0]),
-                       "astar_real": real[0].tolist(), "pick_real": real[best].tolist(), "pick_index": best,
-                       "top10_real_error_median": float(np.median(real[top, 0])),
-                       "real_success_share_all": float(real[:, 2].mean()),
-                       "real_success_share_top10": float(real[top, 2].mean()),
-                       "mean_abs_action_astar": float(norm[0]), "mean_abs_action_pick": float(norm[best])}
-                for k in (5, 10, 20):  # other rules for the pick, scored in the simulator
-                    m = medoid(cands["heads"], np.argsort(cost)[:k])
-                    row[f"medoid{k}_real"] = real[m].tolist()
-                    row[f"top{k}_real_success_share"] = float(real[np.argsort(cost)[:k], 2].mean())
-                rows.append(row)
-                print(f"task {i:2d} n={n}: spearman {row['spearman_cost_vs_real_error']:+.2f}; real error A* "
-                      f"{real[0, 0]:5.1f} ({real[0, 1]:4.1f} deg), pick {real[best, 0]:5.1f} ({real[best, 1]:4.1f} "
-                      f"deg); top-10 median {row['top10_real_error_median']:5.1f}; real success share all "
-                      f"{row['real_success_share_all']:.2f}, top-10 {row['real_success_share_top10']:.2f}; |a| A* "
-                      f"{norm[0]:.2f}, pick {norm[best]:.2f}; medoid of the best 10: {row['medoid10_real'][0]:5.1f}", flush=True)
-            for a in np.asarray(result.actions, np.float64):
-                obs, _, _, _, info = env.step(a)
-            pixels.append(obs["pixels"])
-            proprio.append(obs["proprio"])
-            actions.append(np.asarray(result.actions))
-        end = {"task": i, "end": True, "success": bool(info["success"]), "position_error": info["position_error"]}
+            with torch.no_grad():
+                chunks = wm.denormalize_actions(cands["heads"]).numpy()
+            real = real_outcomes(task, states[step * task.frameskip], chunks)
+            cost = cands["costs"].numpy()
+            order = np.argsort(cost)
+            best, top = int(order[0]), order[:10]
+            norm = cands["heads"].abs().mean(dim=(1, 2)).numpy()
+            row = {"task": i, "task_id": task.task_id, "remaining": n, "candidates": len(cost),
+                   "spearman_cost_vs_real_error": spearman(cost, real[:, 0]),
+                   "astar_real": real[0].tolist(), "pick_real": real[best].tolist(), "pick_index": best,
+                   "top10_real_error_median": float(np.median(real[top, 0])),
+                   "real_success_share_all": float(real[:, 2].mean()),
+                   "real_success_share_top10": float(real[top, 2].mean()),
+                   "mean_abs_action_astar": float(norm[0]), "mean_abs_action_pick": float(norm[best])}
+            for k in (5, 10, 20):  # other rules for the pick, scored in the simulator
+                row[f"medoid{k}_real"] = real[medoid(cands["heads"], order[:k])].tolist()
+                row[f"top{k}_real_success_share"] = float(real[order[:k], 2].mean())
+            rows.append(row)
+            print(f"task {i:2d} n={n}: spearman {row['spearman_cost_vs_real_error']:+.2f}; real error A* "
+                  f"{real[0, 0]:5.1f} ({real[0, 1]:4.1f} deg), pick {real[best, 0]:5.1f} ({real[best, 1]:4.1f} "
+                  f"deg); top-10 median {row['top10_real_error_median']:5.1f}; real success share all "
+                  f"{row['real_success_share_all']:.2f}, top-10 {row['real_success_share_top10']:.2f}; |a| A* "
+                  f"{norm[0]:.2f}, pick {norm[best]:.2f}; medoid of the best 10: {row['medoid10_real'][0]:5.1f}",
+                  flush=True)
+        end = {"task": i, "end": True, "success": record["success"], "position_error": record["position_error"]}
         rows.append(end)
         print(f"task {i:2d} episode end: success {end['success']}, position error {end['position_error']:.1f}")
     states = [r for r in rows if "pick_real" in r]

@@ -392,7 +392,7 @@ class GVPWMPlanner(Planner):
             if cfg.refine:
                 t0 = time.perf_counter()
                 carried = None
-                if cfg.refine_carry != "none" and self.executed is not None and self.solved_at is not None:
+                if cfg.refine_carry != "none" and self.executed is not None:  # a solve before this one
                     carried = self.executed[step:].clone()  # the last refined plan, shifted by the steps executed
                 executed, refine_info = self._refine(sub, Z, actions, carried)
                 info.update(refine_info, refine_time_s=time.perf_counter() - t0)
