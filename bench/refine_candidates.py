@@ -9,8 +9,16 @@ position error; the real errors of A* (candidate 0) and of the pick; the real su
 and over the model's best ten; and the mean |action| (normalised) of A* and of the pick. The episode itself goes on
 as the planner planned it, and its end is reported too.
 
+With --ensemble, further world models on the same frozen encoder (so the same latent space, goal and history)
+roll the same candidates out from the same real history and cost them against the same target. The pick by the
+members' mean cost and by their largest cost (pessimistic: a candidate must look good to every model) is scored in
+the simulator beside the planner's own: does averaging models cut the refinement's exploitation of one model's
+errors?
+
     .venv/bin/python bench/refine_candidates.py --tasks 38,2,15,3,4 --remaining 5,2 \
         --overrides '{"compile": true}' --out results/bench/refine_candidates_T25.json
+    .venv/bin/python bench/refine_candidates.py --tasks 0,1,2 --remaining 5,3 --overrides '{"compile": true}' \
+        --ensemble gvpwm_ros/checkpoints/pusht_wm_v4_blur.pt,gvpwm_ros/checkpoints/pusht_wm_h256.pt
 """
 
 from __future__ import annotations
@@ -26,7 +34,9 @@ from gvpwm_ros.data.planner_rollouts import replay_episode
 from gvpwm_ros.data.tasks import load_taskset
 from gvpwm_ros.envs import pusht_geometry as geo
 from gvpwm_ros.eval.episode import run_episode
+from gvpwm_ros.planning.common import goal_cost, rollout
 from gvpwm_ros.planning.factory import make_planner
+from gvpwm_ros.planning.gvpwm import load_ensemble
 
 
 def ranks(x: np.ndarray) -> np.ndarray:
@@ -57,6 +67,16 @@ def real_outcomes(task, state: np.ndarray, chunks: np.ndarray) -> np.ndarray:
     return np.asarray(out, dtype=np.float64)
 
 
+def member_costs(members: list, cands: dict, W: int, precision: str) -> np.ndarray:
+    """(M, C) terminal goal costs of the candidates' rollouts in each further world model (same latent space)."""
+    out = []
+    with torch.no_grad():
+        for model in members:
+            z = rollout(model, cands["z_hist"], cands["a_hist"], cands["heads"], precision)[..., :W]
+            out.append(goal_cost(z[:, -1], cands["target"]).numpy())
+    return np.asarray(out)
+
+
 def episode_refinements(task, planner, remaining: list[int]) -> tuple[dict, dict[int, dict]]:
     """Run one evaluation episode; return its record and, per analysed MPC step, the refinement's candidates."""
     captured, plan = {}, planner.plan
@@ -82,6 +102,8 @@ def main() -> None:
     parser.add_argument("--remaining", default="5", help="model steps left at the analysed MPC steps (comma list)")
     parser.add_argument("--preset", default="tuned")
     parser.add_argument("--overrides", default="{}", help="GVPWMConfig fields as JSON, e.g. '{\"compile\": true}'")
+    parser.add_argument("--ensemble", default="",
+                        help="comma list of further world-model checkpoints on the planner's frozen encoder")
     parser.add_argument("--out", help="JSON file for the figures")
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -92,6 +114,7 @@ def main() -> None:
     if not planner.config.refine or max(remaining) > h_max:
         raise SystemExit(f"--remaining must be <= the refinement horizon ({h_max}) with the refinement on")
     wm, rows = planner.world_model, []
+    members = load_ensemble(wm, tuple(filter(None, args.ensemble.split(","))))  # checked to share wm's latents
     for i in (int(x) for x in args.tasks.split(",")):
         task = tasks[i]
         record, captured = episode_refinements(task, planner, remaining)
@@ -116,13 +139,24 @@ def main() -> None:
             for k in (5, 10, 20):  # other rules for the pick, scored in the simulator
                 row[f"medoid{k}_real"] = real[medoid(cands["heads"], order[:k])].tolist()
                 row[f"top{k}_real_success_share"] = float(real[order[:k], 2].mean())
+            if members:
+                if planner.config.refine_cost != "goal":
+                    raise SystemExit("--ensemble compares terminal goal costs: needs refine_cost='goal'")
+                every = np.concatenate([cost[None], member_costs(members, cands, planner.W,
+                                                                  planner.config.refine_precision)])
+                for rule, combined in (("mean", every.mean(0)), ("max", every.max(0))):
+                    row[f"ensemble_{rule}_real"] = real[int(combined.argmin())].tolist()
+                    row[f"ensemble_{rule}_spearman"] = spearman(combined, real[:, 0])
+                row["member_pick_real"] = [real[int(c.argmin())].tolist() for c in every[1:]]
+                row["member_spearman"] = [spearman(c, real[:, 0]) for c in every[1:]]
             rows.append(row)
             print(f"task {i:2d} n={n}: spearman {row['spearman_cost_vs_real_error']:+.2f}; real error A* "
                   f"{real[0, 0]:5.1f} ({real[0, 1]:4.1f} deg), pick {real[best, 0]:5.1f} ({real[best, 1]:4.1f} "
                   f"deg); top-10 median {row['top10_real_error_median']:5.1f}; real success share all "
                   f"{row['real_success_share_all']:.2f}, top-10 {row['real_success_share_top10']:.2f}; |a| A* "
-                  f"{norm[0]:.2f}, pick {norm[best]:.2f}; medoid of the best 10: {row['medoid10_real'][0]:5.1f}",
-                  flush=True)
+                  f"{norm[0]:.2f}, pick {norm[best]:.2f}; medoid of the best 10: {row['medoid10_real'][0]:5.1f}"
+                  + (f"; ensemble mean pick {row['ensemble_mean_real'][0]:5.1f}, max pick "
+                     f"{row['ensemble_max_real'][0]:5.1f}" if members else ""), flush=True)
         end = {"task": i, "end": True, "success": record["success"], "position_error": record["position_error"]}
         rows.append(end)
         print(f"task {i:2d} episode end: success {end['success']}, position error {end['position_error']:.1f}")
@@ -132,6 +166,14 @@ def main() -> None:
     for k in (5, 10, 20):
         summary[f"medoid{k}_real_success"] = float(np.mean([r[f"medoid{k}_real"][2] for r in states]))
         summary[f"top{k}_real_success_share"] = float(np.mean([r[f"top{k}_real_success_share"] for r in states]))
+    if members:
+        for rule in ("mean", "max"):
+            summary[f"ensemble_{rule}_real_success"] = float(np.mean([r[f"ensemble_{rule}_real"][2] for r in states]))
+            summary[f"ensemble_{rule}_spearman_median"] = float(np.median([r[f"ensemble_{rule}_spearman"]
+                                                                           for r in states]))
+        summary["member_pick_real_success"] = np.mean([r["member_pick_real"] for r in states], axis=0)[:, 2].tolist()
+        summary["member_spearman_median"] = np.median([r["member_spearman"] for r in states], axis=0).tolist()
+        summary["ensemble"] = args.ensemble.split(",")
     print("over the analysed states, success if the rest ran open loop:", json.dumps(summary))
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)

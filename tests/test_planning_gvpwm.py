@@ -605,6 +605,69 @@ def test_top_k_refinement_executes_the_mean_of_the_k_best_heads():
     assert picks[4][1]["refine_topk"] == 4
 
 
+def ensemble_pair(tmp_path):
+    """small_world_model and a second model on the same encoder with other predictor weights, saved as checkpoints."""
+    from gvpwm_ros.world_model.model import save_checkpoint
+
+    model, other = small_world_model(), small_world_model()
+    with torch.no_grad():
+        for p in other.predictor.parameters():
+            p.copy_(torch.randn_like(p) * 0.3)
+    save_checkpoint(other, tmp_path / "member.pt")
+    return model, tmp_path / "member.pt"
+
+
+@pytest.mark.parametrize("rule", ["max", "mean"])
+def test_ensemble_refinement_ranks_by_the_members_worst_or_mean_cost(tmp_path, rule):
+    model, member_path = ensemble_pair(tmp_path)
+    planner = GVPWMPlanner(model, GVPWMConfig(C=32, refine_ensemble=[str(member_path)], refine_ensemble_rule=rule))
+    assert planner.config.refine_ensemble == (str(member_path),) and len(planner.ensemble) == 1
+    member = planner.ensemble[0]
+    H, D, A, n = model.history, model.latent_dim, model.action_dim, 3
+    g = torch.Generator().manual_seed(1)
+    sub = Subproblem(torch.randn(H, D, generator=g) * 0.5, torch.randn(H - 1, A, generator=g) * 0.5,
+                     torch.zeros(n - 1, 4), torch.randn(4, generator=g) * 0.5)
+    Z, actions = torch.randn(n, D, generator=g) * 0.5, torch.randn(n, A, generator=g).clamp(-1, 1) * 0.5
+    planner.W, planner.generator = 4, torch.Generator().manual_seed(0)
+    planner.low, planner.high = -torch.ones(A), torch.ones(A)
+    chosen, info = planner._refine(sub, Z, actions)
+    heads = planner.last_refinement["heads"]
+    by_hand = torch.stack([(rollout(m, sub.z_hist, sub.a_hist, heads)[:, -1, :4] - sub.z_goal).pow(2).mean(-1)
+                           for m in (model, member)])
+    assert not torch.allclose(by_hand[0], by_hand[1])  # the two models do disagree
+    combined = by_hand.max(0).values if rule == "max" else by_hand.mean(0)
+    torch.testing.assert_close(planner.last_refinement["costs"], combined)
+    torch.testing.assert_close(planner.last_refinement["member_costs"][0], by_hand[1])
+    assert info["refine_index"] == int(combined.argmin())
+    torch.testing.assert_close(chosen, heads[int(combined.argmin())])
+
+
+def test_ensemble_members_must_share_the_planners_latent_space(tmp_path):
+    from gvpwm_ros.world_model.model import save_checkpoint
+
+    model, _ = ensemble_pair(tmp_path)
+    stranger = small_world_model()
+    with torch.no_grad():
+        next(stranger.encoder.parameters()).add_(0.1)
+    save_checkpoint(stranger, tmp_path / "stranger.pt")
+    with pytest.raises(ValueError, match="another encoder"):
+        GVPWMPlanner(model, GVPWMConfig(refine_ensemble=[str(tmp_path / "stranger.pt")]))
+    with pytest.raises(FileNotFoundError, match="nowhere.pt"):
+        GVPWMPlanner(model, GVPWMConfig(refine_ensemble=[str(tmp_path / "nowhere.pt")]))
+    with pytest.raises(ValueError, match="needs a WorldModel with an encoder"):
+        GVPWMPlanner(pointmass(), GVPWMConfig(refine_ensemble=[str(tmp_path / "member.pt")]))
+
+
+def test_ensemble_names_resolve_to_the_shipped_checkpoints():
+    """The shipped Push-T default and pusht_wm_v4_blur share the frozen encoder, so they make an ensemble."""
+    from gvpwm_ros.planning.factory import default_checkpoint
+    from gvpwm_ros.world_model.model import load_checkpoint
+
+    model, _ = load_checkpoint(default_checkpoint("pusht"))
+    planner = GVPWMPlanner(model, GVPWMConfig(refine_ensemble=["pusht_wm_v4_blur"]))
+    assert planner.ensemble[0].cfg.hidden == 512 and model.cfg.hidden == 256
+
+
 def test_runs_are_deterministic():
     model = pointmass()
     runs = [run_episode(GVPWMPlanner(model, FAST), model, [0, 0, 3], [1, 1], T=3,
@@ -651,7 +714,9 @@ def test_execute_k_steps_per_solve():
                                           ("robust_scale", 0.0), ("robust_scale", "big"),
                                           ("refine_precision", "float16"), ("compile", "yes"),
                                           ("refine_carry", True), ("commit_final", "no"),
-                                          ("refine_topk_rule", "median")])
+                                          ("refine_topk_rule", "median"), ("refine_ensemble_rule", "min"),
+                                          ("refine_ensemble", "pusht_wm_v4_blur"), ("refine_ensemble", [""]),
+                                          ("refine_ensemble", 3)])
 def test_bad_config_values_raise_naming_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         GVPWMConfig(**{field: value})

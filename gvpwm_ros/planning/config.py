@@ -15,6 +15,7 @@ ALIGNMENTS = ("cosine", "mse")
 REFINE_COSTS = ("goal", "total")
 REFINE_CARRY = ("none", "candidate", "centre")
 TOPK_RULES = ("mean", "medoid")
+ENSEMBLE_RULES = ("max", "mean")
 PRECISIONS = ("float32", "bfloat16")
 """Rollout matmul precisions (planning.common.rollout): "bfloat16" autocasts the predictor, the latents stay float32."""
 GD_OPTIMIZERS = ("adam", "sgd")
@@ -127,6 +128,16 @@ class GVPWMConfig:
     across MPC steps. Push-T T=25, compiled preset, all 50 tasks: "candidate" 187/250 over five seeds against
     179/250 (paired p = 0.36), "centre" 264/350 over seven against 255/350 (p = 0.42); neither is told apart from "none"
     (results/eval/COMMANDS.md, session 21)."""
+    refine_ensemble: tuple[str, ...] = ()
+    """Further world models that also roll the refinement's candidates out: checkpoint paths, or the names of
+    shipped ones (gvpwm_ros/checkpoints/<name>.pt, e.g. "pusht_wm_v4_blur"). Each must share the planner's frozen
+    encoder and normalisation (the same latent space, goal and history), and costs every candidate as the planner's
+    model does; refine_ensemble_rule combines the costs. The point: the lowest cost of C noisy candidates in one
+    model is partly that model's error in the candidate's favour, and models trained apart err apart. Only the
+    refinement uses them (the collocation keeps one model). Empty: the planner's model alone (the paper)."""
+    refine_ensemble_rule: str = "max"
+    """How the planner's and the refine_ensemble models' costs rank a candidate: "max", the worst of them (a
+    candidate must look good to every model), or "mean"."""
     commit_final: bool = False
     """Stop re-planning once the refinement's rollouts reach the end (remaining steps <= refine_horizon, where it
     ranks by the goal): the pick of that MPC step runs open loop to the end. Needs refine_horizon. Push-T T=25,
@@ -209,6 +220,12 @@ class GVPWMConfig:
         _check_choice(self, "refine_precision", PRECISIONS)
         _check_choice(self, "refine_carry", REFINE_CARRY)
         _check_choice(self, "refine_topk_rule", TOPK_RULES)
+        _check_choice(self, "refine_ensemble_rule", ENSEMBLE_RULES)
+        if not (isinstance(self.refine_ensemble, (list, tuple))
+                and all(isinstance(x, str) and x for x in self.refine_ensemble)):
+            raise ValueError("GVPWMConfig.refine_ensemble must be a list of checkpoint paths or shipped names, got "
+                             f"{self.refine_ensemble!r}")
+        self.refine_ensemble = tuple(self.refine_ensemble)  # a JSON list from --set or a ROS parameter
         _check_choice(self, "alignment", ALIGNMENTS)
         if self.robust_scale is not None:
             if not (isinstance(self.robust_scale, (int, float)) and self.robust_scale > 0):

@@ -19,6 +19,7 @@ import logging
 import math
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -29,6 +30,8 @@ from gvpwm_ros.planning.common import (Adam, action_bounds, check_problem, check
                                        encode_history, goal_cost, rollout, squash)
 from gvpwm_ros.planning.config import GVPWMConfig
 from gvpwm_ros.world_model.base import LatentWorldModel
+
+CHECKPOINT_DIR = Path(__file__).resolve().parent.parent / "checkpoints"
 
 log = logging.getLogger(__name__)
 
@@ -212,6 +215,38 @@ def compared_dim(world_model: LatentWorldModel, config: GVPWMConfig) -> int:
     return world_model.visual_dim + dims
 
 
+def load_ensemble(world_model: LatentWorldModel, names: tuple[str, ...]) -> list[LatentWorldModel]:
+    """The refine_ensemble checkpoints (paths, or names of shipped checkpoints), each checked to share the planner's
+    latent space: the same frozen encoder weights, latent size, action chunk and normalisation statistics."""
+    if not names:
+        return []
+    from gvpwm_ros.world_model.model import load_checkpoint
+    from gvpwm_ros.world_model.train import encoder_fingerprint
+
+    if not hasattr(world_model, "encoder"):
+        raise ValueError("GVPWMConfig.refine_ensemble needs a WorldModel with an encoder (to check that the members "
+                         f"share its latent space), got {type(world_model).__name__}")
+    members = []
+    for name in names:
+        path = Path(name)
+        if not path.exists() and path.suffix == "" and len(path.parts) == 1:
+            path = CHECKPOINT_DIR / f"{name}.pt"
+        model, _ = load_checkpoint(path)
+        if (model.latent_dim, model.action_dim, model.history) != (world_model.latent_dim, world_model.action_dim,
+                                                                    world_model.history):
+            raise ValueError(f"refine_ensemble member {path}: latent, action or history size differs from the "
+                             "planner's world model")
+        if encoder_fingerprint(model) != encoder_fingerprint(world_model):
+            raise ValueError(f"refine_ensemble member {path} has another encoder than the planner's world model "
+                             "(another latent space): train its predictor with gvpwm train --encoder-from")
+        if (model.cfg.action_stats, model.cfg.proprio_stats) != (world_model.cfg.action_stats,
+                                                                 world_model.cfg.proprio_stats):
+            raise ValueError(f"refine_ensemble member {path} normalises actions or proprioception differently")
+        device, dtype = device_and_dtype(world_model)
+        members.append(model.to(device=device, dtype=dtype))
+    return members
+
+
 class GVPWMPlanner(Planner):
     """Algorithm 1 behind the Planner interface: reset(problem) encodes the goal and the video plan once;
     plan(history, step) solves the collocation problem from the real state and returns the next chunk's raw actions.
@@ -238,7 +273,10 @@ class GVPWMPlanner(Planner):
         self.compile_s = 0.0
         """Seconds spent compiling it, here at construction (0 without config.compile)."""
         self.last_refinement: dict | None = None
-        """The last refinement's candidates: heads (C, h, A) bounded normalised actions and their costs (C,)."""
+        """The last refinement's candidates: heads (C, h, A) bounded normalised actions and their costs (C,); the
+        real history z_hist, a_hist they were rolled out from and the terminal target (W,) they were ranked by."""
+        self.ensemble = load_ensemble(world_model, self.config.refine_ensemble)
+        """The refine_ensemble world models, loaded and checked against the planner's."""
         if self.config.compile:
             self._compile()
 
@@ -412,7 +450,9 @@ class GVPWMPlanner(Planner):
         remaining horizon, only the first h actions are perturbed and rolled out, and the terminal target is the
         solve's own latent plan z*_{t+h} instead of the goal. `carried` (n, A), with refine_carry: the last MPC
         step's refined actions for the same time steps, ranked as one more candidate (index C), and with
-        refine_carry="centre" also the centre of the C - 1 draws."""
+        refine_carry="centre" also the centre of the C - 1 draws. With refine_ensemble, every member model costs
+        the same candidates from the same history against the same target, and the candidates are ranked by the
+        worst (refine_ensemble_rule="max") or the mean of the costs."""
         cfg = self.config
         n = actions.shape[0]
         h = n if cfg.refine_horizon is None else min(cfg.refine_horizon, n)
@@ -422,14 +462,13 @@ class GVPWMPlanner(Planner):
         heads = torch.cat([head[None], (centre + math.sqrt(cfg.sigma2) * noise).clamp(self.low, self.high)])
         if carried is not None:
             heads = torch.cat([heads, carried[None, :h]])
-        z = rollout(self.world_model, sub.z_hist, sub.a_hist, heads, cfg.refine_precision)[..., : self.W]  # (C, h, W)
         target = sub.z_goal if h == n else Z[h - 1, : self.W]
-        costs = goal_cost(z[:, -1], target)
-        if cfg.refine_cost == "total":
-            costs = cfg.lambda_g * costs + cfg.lambda_r * heads.pow(2).sum((1, 2))
-            if cfg.video_loss and cfg.lambda_v > 0 and z.shape[1] > 1:
-                costs += cfg.lambda_v * video_cost(z[:, :-1], sub.video_target[: h - 1], cfg.alignment,
-                                                    cfg.robust_scale)
+        costs = self._candidate_costs(self.world_model, sub, heads, target)
+        member_costs = None
+        if self.ensemble:
+            member_costs = torch.stack([self._candidate_costs(m, sub, heads, target) for m in self.ensemble])
+            every = torch.cat([costs[None], member_costs])
+            costs = every.max(0).values if cfg.refine_ensemble_rule == "max" else every.mean(0)
         best = int(costs.argmin())
         if cfg.refine_topk == 1:
             head = heads[best]
@@ -442,7 +481,24 @@ class GVPWMPlanner(Planner):
                 best = int(top[torch.cdist(x, x).pow(2).sum(1).argmin()])
                 head = heads[best]
         refined = torch.cat([head, actions[h:]])
-        self.last_refinement = {"heads": heads, "costs": costs}  # for analysis (bench/refine_candidates.py)
+        # for analysis (bench/refine_candidates.py): the candidates, their costs and what they were rolled out from
+        self.last_refinement = {"heads": heads, "costs": costs, "member_costs": member_costs, "z_hist": sub.z_hist,
+                                "a_hist": sub.a_hist, "target": target}
         return refined, {"refine_index": best, "refine_cost": float(costs[best]), "refine_cost_astar": float(costs[0]),
                          "refine_horizon": h, "refine_topk": cfg.refine_topk,
                          "refine_carried": carried is not None and best == cfg.C}
+
+    def _candidate_costs(self, model: LatentWorldModel, sub: Subproblem, heads: torch.Tensor,
+                         target: torch.Tensor) -> torch.Tensor:
+        """(C,) the refinement's cost of each candidate head (C, h, A) rolled out open loop in `model` from the real
+        history: the terminal cost against `target`, or with refine_cost="total" the whole cost C~ of the rollout."""
+        cfg = self.config
+        z = rollout(model, sub.z_hist, sub.a_hist, heads, cfg.refine_precision)[..., : self.W]  # (C, h, W)
+        costs = goal_cost(z[:, -1], target)
+        if cfg.refine_cost == "total":
+            h = heads.shape[1]
+            costs = cfg.lambda_g * costs + cfg.lambda_r * heads.pow(2).sum((1, 2))
+            if cfg.video_loss and cfg.lambda_v > 0 and z.shape[1] > 1:
+                costs += cfg.lambda_v * video_cost(z[:, :-1], sub.video_target[: h - 1], cfg.alignment,
+                                                    cfg.robust_scale)
+        return costs
