@@ -197,18 +197,22 @@ class PushTEnv(gym.Env):
         m = self.config.target_margin
         target = np.clip(pos + self.config.action_scale * a, m, ARENA - m)
         dt = 1.0 / self.config.sim_hz
+        depth = self._wall_penetration()  # the block's depth before each substep: the last kept substep's
         for _ in range(self.config.sim_hz // self.config.control_hz):
             p, v = self._agent.position, self._agent.velocity
             ax = self.config.k_p * (target[0] - p.x) - self.config.k_v * v.x
             ay = self.config.k_p * (target[1] - p.y) - self.config.k_v * v.y
             self._agent.velocity = (v.x + ax * dt, v.y + ay * dt)
-            before, depth = self.get_state(), self._wall_penetration()
+            before = self.get_state()
             self._space.step(dt)
             # The kinematic agent is unstoppable and would squeeze the block through a wall. Such a substep is
             # undone and the agent halted: a block against a wall blocks the agent, as it would in the real world.
-            if self._wall_penetration() > max(PENETRATION_TOLERANCE, depth):
+            after = self._wall_penetration()
+            if after > max(PENETRATION_TOLERANCE, depth):
                 before[5:7] = 0.0
-                self._apply_state(before)
+                self._apply_state(before)  # the block back where it was, so `depth` still holds
+            else:
+                depth = after
         info = self._info(with_coverage=self.config.reward)
         return self.observe(), info.get("coverage", 0.0), False, False, info
 
