@@ -15,6 +15,14 @@ members' mean cost and by their largest cost (pessimistic: a candidate must look
 the simulator beside the planner's own: does averaging models cut the refinement's exploitation of one model's
 errors?
 
+With --tracking, the same candidates are also ranked by how closely their whole rollout follows the video plan
+(the mean MSE to the video's latents over the rollout's steps, its last step against the refinement's own target)
+and by that plus the terminal cost, each scaled by its median; those picks are scored in the simulator too.
+
+With --proximity B1,B2,..., each candidate's cost (over its median) gets B times its squared distance from A* (over
+that distance's median) added, a prior against the far candidates whose low cost is more likely the model's error;
+with --shrink F1,F2,..., the executed head is A* + F (pick - A*), executed in the simulator as well.
+
     .venv/bin/python bench/refine_candidates.py --tasks 38,2,15,3,4 --remaining 5,2 \
         --overrides '{"compile": true}' --out results/bench/refine_candidates_T25.json
     .venv/bin/python bench/refine_candidates.py --tasks 0,1,2 --remaining 5,3 --overrides '{"compile": true}' \
@@ -69,12 +77,24 @@ def real_outcomes(task, state: np.ndarray, chunks: np.ndarray) -> np.ndarray:
 
 def member_costs(members: list, cands: dict, W: int, precision: str) -> np.ndarray:
     """(M, C) terminal goal costs of the candidates' rollouts in each further world model (same latent space)."""
+    sub = cands["sub"]
     out = []
     with torch.no_grad():
         for model in members:
-            z = rollout(model, cands["z_hist"], cands["a_hist"], cands["heads"], precision)[..., :W]
+            z = rollout(model, sub.z_hist, sub.a_hist, cands["heads"], precision)[..., :W]
             out.append(goal_cost(z[:, -1], cands["target"]).numpy())
     return np.asarray(out)
+
+
+def tracking_costs(wm, cands: dict, W: int, precision: str) -> np.ndarray:
+    """(C,) the mean over the rollout's h steps of the MSE to the video's latents (the terminal step against the
+    refinement's own target): a ranking by the whole remaining path instead of by its end alone (MSE alignment)."""
+    sub = cands["sub"]
+    with torch.no_grad():
+        z = rollout(wm, sub.z_hist, sub.a_hist, cands["heads"], precision)[..., :W]  # (C, h, W)
+        h = z.shape[1]
+        path = torch.cat([sub.video_target[: h - 1], cands["target"][None]])  # (h, W)
+        return goal_cost(z, path).mean(-1).numpy()
 
 
 def episode_refinements(task, planner, remaining: list[int]) -> tuple[dict, dict[int, dict]]:
@@ -104,6 +124,10 @@ def main() -> None:
     parser.add_argument("--overrides", default="{}", help="GVPWMConfig fields as JSON, e.g. '{\"compile\": true}'")
     parser.add_argument("--ensemble", default="",
                         help="comma list of further world-model checkpoints on the planner's frozen encoder")
+    parser.add_argument("--tracking", action="store_true",
+                        help="also score the pick by the mean MSE to the video's latents over the rollout")
+    parser.add_argument("--proximity", default="", help="comma list of weights B of the distance from A* (see above)")
+    parser.add_argument("--shrink", default="", help="comma list of factors F towards A* (see above)")
     parser.add_argument("--out", help="JSON file for the figures")
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -139,6 +163,29 @@ def main() -> None:
             for k in (5, 10, 20):  # other rules for the pick, scored in the simulator
                 row[f"medoid{k}_real"] = real[medoid(cands["heads"], order[:k])].tolist()
                 row[f"top{k}_real_success_share"] = float(real[order[:k], 2].mean())
+            if args.tracking:
+                if planner.config.alignment != "mse":
+                    raise SystemExit("--tracking compares latents with the video's: needs alignment='mse'")
+                track = tracking_costs(wm, cands, planner.W, planner.config.refine_precision)
+                row["tracking_real"] = real[int(track.argmin())].tolist()
+                row["tracking_spearman"] = spearman(track, real[:, 0])
+                blend = cost / np.median(cost) + track / np.median(track)  # each scaled by its typical value
+                row["blend_real"] = real[int(blend.argmin())].tolist()
+            if args.proximity or args.shrink:
+                heads = cands["heads"]
+                dist = (heads - heads[0]).pow(2).flatten(1).sum(1).numpy()
+                scale = np.median(dist[1:])
+                for b in (float(x) for x in filter(None, args.proximity.split(","))):
+                    ranked = cost / np.median(cost) + b * dist / scale
+                    row[f"proximity{b:g}_real"] = real[int(ranked.argmin())].tolist()
+                factors = [float(x) for x in filter(None, args.shrink.split(","))]
+                if factors:
+                    shrunk = torch.stack([heads[0] + f * (heads[best] - heads[0]) for f in factors])
+                    with torch.no_grad():
+                        outs = real_outcomes(task, states[step * task.frameskip],
+                                             wm.denormalize_actions(shrunk).numpy())
+                    for f, out in zip(factors, outs):
+                        row[f"shrink{f:g}_real"] = out.tolist()
             if members:
                 if planner.config.refine_cost != "goal":
                     raise SystemExit("--ensemble compares terminal goal costs: needs refine_cost='goal'")
@@ -166,6 +213,11 @@ def main() -> None:
     for k in (5, 10, 20):
         summary[f"medoid{k}_real_success"] = float(np.mean([r[f"medoid{k}_real"][2] for r in states]))
         summary[f"top{k}_real_success_share"] = float(np.mean([r[f"top{k}_real_success_share"] for r in states]))
+    if args.tracking:
+        for key in ("tracking", "blend"):
+            summary[f"{key}_real_success"] = float(np.mean([r[f"{key}_real"][2] for r in states]))
+    for key in sorted({k[:-5] for r in states for k in r if k.startswith(("proximity", "shrink"))}):
+        summary[f"{key}_real_success"] = float(np.mean([r[f"{key}_real"][2] for r in states]))
     if members:
         for rule in ("mean", "max"):
             summary[f"ensemble_{rule}_real_success"] = float(np.mean([r[f"ensemble_{rule}_real"][2] for r in states]))

@@ -134,7 +134,11 @@ class GVPWMConfig:
     encoder and normalisation (the same latent space, goal and history), and costs every candidate as the planner's
     model does; refine_ensemble_rule combines the costs. The point: the lowest cost of C noisy candidates in one
     model is partly that model's error in the candidate's favour, and models trained apart err apart. Only the
-    refinement uses them (the collocation keeps one model). Empty: the planner's model alone (the paper)."""
+    refinement uses them (the collocation keeps one model). Empty: the planner's model alone (the paper).
+    Push-T T=25, the shipped default with pusht_wm_v4_blur and pusht_wm_h256 (one encoder), scored in the simulator
+    at 100 end states (bench/refine_candidates.py --ensemble): the mean cost's pick would succeed in 66, the max's
+    in 61, the default's own in 63; planning takes twice as long (8.0 against 4.0 s per episode). Not adopted
+    (results/eval/COMMANDS.md, session 22)."""
     refine_ensemble_rule: str = "max"
     """How the planner's and the refine_ensemble models' costs rank a candidate: "max", the worst of them (a
     candidate must look good to every model), or "mean"."""

@@ -273,8 +273,8 @@ class GVPWMPlanner(Planner):
         self.compile_s = 0.0
         """Seconds spent compiling it, here at construction (0 without config.compile)."""
         self.last_refinement: dict | None = None
-        """The last refinement's candidates: heads (C, h, A) bounded normalised actions and their costs (C,); the
-        real history z_hist, a_hist they were rolled out from and the terminal target (W,) they were ranked by."""
+        """The last refinement's candidates: heads (C, h, A) bounded normalised actions, their costs (C,) (and the
+        refine_ensemble members' (M, C)); the Subproblem they were rolled out from and the terminal target (W,)."""
         self.ensemble = load_ensemble(world_model, self.config.refine_ensemble)
         """The refine_ensemble world models, loaded and checked against the planner's."""
         if self.config.compile:
@@ -482,8 +482,8 @@ class GVPWMPlanner(Planner):
                 head = heads[best]
         refined = torch.cat([head, actions[h:]])
         # for analysis (bench/refine_candidates.py): the candidates, their costs and what they were rolled out from
-        self.last_refinement = {"heads": heads, "costs": costs, "member_costs": member_costs, "z_hist": sub.z_hist,
-                                "a_hist": sub.a_hist, "target": target}
+        self.last_refinement = {"heads": heads, "costs": costs, "member_costs": member_costs, "sub": sub,
+                                "target": target}
         return refined, {"refine_index": best, "refine_cost": float(costs[best]), "refine_cost_astar": float(costs[0]),
                          "refine_horizon": h, "refine_topk": cfg.refine_topk,
                          "refine_carried": carried is not None and best == cfg.C}
