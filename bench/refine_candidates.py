@@ -23,6 +23,13 @@ With --proximity B1,B2,..., each candidate's cost (over its median) gets B times
 that distance's median) added, a prior against the far candidates whose low cost is more likely the model's error;
 with --shrink F1,F2,..., the executed head is A* + F (pick - A*), executed in the simulator as well.
 
+With --probe PATH (a probe saved by gvpwm wm-eval, e.g. gvpwm_ros/checkpoints/pusht_probe.pt), the candidates are
+also ranked by the success test's own measure read from latents: the probe's agent and block pose of the predicted
+final latent against the probe's pose of the goal image's latent, as max(position error / 20, angle error / 20 deg)
+(< 1 is the published success). And two rankings with perfect dynamics, from each candidate's real final frame
+encoded: the latent goal cost (the refinement's own measure) and the probe's. Those say how much of the gap
+between the pick and the best candidate is the model's dynamics and how much the measure it ranks by.
+
     .venv/bin/python bench/refine_candidates.py --tasks 38,2,15,3,4 --remaining 5,2 \
         --overrides '{"compile": true}' --out results/bench/refine_candidates_T25.json
     .venv/bin/python bench/refine_candidates.py --tasks 0,1,2 --remaining 5,3 --overrides '{"compile": true}' \
@@ -42,9 +49,10 @@ from gvpwm_ros.data.planner_rollouts import replay_episode
 from gvpwm_ros.data.tasks import load_taskset
 from gvpwm_ros.envs import pusht_geometry as geo
 from gvpwm_ros.eval.episode import run_episode
-from gvpwm_ros.planning.common import goal_cost, rollout
+from gvpwm_ros.planning.common import encode_frames, goal_cost, pose_margin, rollout
 from gvpwm_ros.planning.factory import make_planner
 from gvpwm_ros.planning.gvpwm import load_ensemble
+from gvpwm_ros.world_model.evaluate import load_probe
 
 
 def ranks(x: np.ndarray) -> np.ndarray:
@@ -61,9 +69,11 @@ def medoid(heads: torch.Tensor, members: np.ndarray) -> int:
     return int(members[int(torch.cdist(x, x).pow(2).sum(1).argmin())])
 
 
-def real_outcomes(task, state: np.ndarray, chunks: np.ndarray) -> np.ndarray:
-    """(C, 3) position error, angle error (deg) and success of executing each candidate's raw (h, k, 2) actions."""
-    goal, out = np.asarray(task.goal_state), []
+def real_outcomes(task, state: np.ndarray, chunks: np.ndarray,
+                  frames_at: int = 0) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+    """(C, 3) position error, angle error (deg) and success of executing each candidate's raw (h, k, 2) actions;
+    with frames_at = R also the (C, R, R, 3) final frames."""
+    goal, out, frames = np.asarray(task.goal_state), [], []
     env = task.make_env(16)  # physics only: the resolution is the rendered observation's
     for candidate in chunks:
         env.set_state(state)
@@ -72,7 +82,10 @@ def real_outcomes(task, state: np.ndarray, chunks: np.ndarray) -> np.ndarray:
         s = env.get_state()
         position, angle = geo.pusht_errors(s, goal)
         out.append((position, np.degrees(angle), geo.pusht_success(s, goal)))
-    return np.asarray(out, dtype=np.float64)
+        if frames_at:
+            frames.append(env.render_at(frames_at))
+    out = np.asarray(out, dtype=np.float64)
+    return (out, np.stack(frames)) if frames_at else out
 
 
 def member_costs(members: list, cands: dict, W: int, precision: str) -> np.ndarray:
@@ -128,6 +141,7 @@ def main() -> None:
                         help="also score the pick by the mean MSE to the video's latents over the rollout")
     parser.add_argument("--proximity", default="", help="comma list of weights B of the distance from A* (see above)")
     parser.add_argument("--shrink", default="", help="comma list of factors F towards A* (see above)")
+    parser.add_argument("--probe", default="", help="a wm-eval probe of the planner's encoder (see above)")
     parser.add_argument("--out", help="JSON file for the figures")
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -138,6 +152,7 @@ def main() -> None:
     if not planner.config.refine or max(remaining) > h_max:
         raise SystemExit(f"--remaining must be <= the refinement horizon ({h_max}) with the refinement on")
     wm, rows = planner.world_model, []
+    probe = load_probe(Path(args.probe)).eval() if args.probe else None
     members = load_ensemble(wm, tuple(filter(None, args.ensemble.split(","))))  # checked to share wm's latents
     for i in (int(x) for x in args.tasks.split(",")):
         task = tasks[i]
@@ -148,7 +163,10 @@ def main() -> None:
             n = task.horizon - step
             with torch.no_grad():
                 chunks = wm.denormalize_actions(cands["heads"]).numpy()
-            real = real_outcomes(task, states[step * task.frameskip], chunks)
+            if probe is None:
+                real = real_outcomes(task, states[step * task.frameskip], chunks)
+            else:
+                real, finals = real_outcomes(task, states[step * task.frameskip], chunks, wm.cfg.resolution)
             cost = cands["costs"].numpy()
             order = np.argsort(cost)
             best, top = int(order[0]), order[:10]
@@ -186,6 +204,18 @@ def main() -> None:
                                              wm.denormalize_actions(shrunk).numpy())
                     for f, out in zip(factors, outs):
                         row[f"shrink{f:g}_real"] = out.tolist()
+            if probe is not None:
+                sub, target = cands["sub"], cands["target"]
+                with torch.no_grad():
+                    z_end = rollout(wm, sub.z_hist, sub.a_hist, cands["heads"])[:, -1, : planner.W]
+                    z_true = encode_frames(wm, finals, planner.device, planner.dtype)[:, : planner.W]
+                    measures = {"probe": pose_margin(probe, z_end, target).numpy(),
+                                "true_latent": goal_cost(z_true, target).numpy(),
+                                "true_probe": pose_margin(probe, z_true, target).numpy()}
+                for key, m in measures.items():
+                    row[f"{key}_real"] = real[int(m.argmin())].tolist()
+                    row[f"{key}_spearman"] = spearman(m, real[:, 0])
+                row["probe_says_success_share"] = float((measures["probe"] < 1).mean())
             if members:
                 if planner.config.refine_cost != "goal":
                     raise SystemExit("--ensemble compares terminal goal costs: needs refine_cost='goal'")
@@ -216,7 +246,8 @@ def main() -> None:
     if args.tracking:
         for key in ("tracking", "blend"):
             summary[f"{key}_real_success"] = float(np.mean([r[f"{key}_real"][2] for r in states]))
-    for key in sorted({k[:-5] for r in states for k in r if k.startswith(("proximity", "shrink"))}):
+    for key in sorted({k[:-5] for r in states for k in r if k.startswith(("proximity", "shrink", "probe", "true_"))
+                       and k.endswith("_real")}):
         summary[f"{key}_real_success"] = float(np.mean([r[f"{key}_real"][2] for r in states]))
     if members:
         for rule in ("mean", "max"):

@@ -55,6 +55,19 @@ def goal_cost(z_visual: torch.Tensor, z_goal: torch.Tensor) -> torch.Tensor:
     return (z_visual - z_goal).pow(2).mean(-1)
 
 
+def pose_margin(probe: nn.Module, z_visual: torch.Tensor, goal_visual: torch.Tensor) -> torch.Tensor:
+    """(...,) Push-T's success test between the poses a probe reads from visual latents (..., visual_dim) and from
+    a goal latent (visual_dim,): max(joint agent + block position error / 20, wrapped block angle error / 20 deg),
+    below 1 where the test would pass. The probe returns agent xy, block xy, cos and sin of the block angle."""
+    from gvpwm_ros.envs.pusht_geometry import ANGLE_TOLERANCE, POSITION_TOLERANCE
+
+    p, g = probe(z_visual.float()), probe(goal_visual[None].float())[0]
+    position = (p[..., :4] - g[:4]).norm(dim=-1)
+    turn = torch.atan2(p[..., 5], p[..., 4]) - torch.atan2(g[5], g[4])
+    angle = torch.atan2(torch.sin(turn), torch.cos(turn)).abs()
+    return torch.maximum(position / POSITION_TOLERANCE, angle / ANGLE_TOLERANCE).to(z_visual.dtype)
+
+
 def check_frames(frames: np.ndarray, what: str) -> None:
     """Frames must be a non-empty (N, R, R, 3) uint8 array; NaN/inf or floats are refused with a clear message."""
     if not isinstance(frames, np.ndarray):

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 ACTION_PARAMS = ("tanh", "clip")
 ALIGNMENTS = ("cosine", "mse")
-REFINE_COSTS = ("goal", "total")
+REFINE_COSTS = ("goal", "total", "pose")
 REFINE_CARRY = ("none", "candidate", "centre")
 TOPK_RULES = ("mean", "medoid")
 ENSEMBLE_RULES = ("max", "mean")
@@ -92,7 +92,16 @@ class GVPWMConfig:
     """What the refinement ranks the candidates' open-loop rollouts by: "goal", the terminal goal cost (the paper),
     or "total", the whole cost C~ (lambda_v L_vid along the rollout + lambda_g L_goal + lambda_r L_act). With a
     world model that is wrong off the data, the lowest terminal cost of 500 noisy candidates is often the one
-    that exploits the model's errors most; "total" also asks the rollout to stay with the video."""
+    that exploits the model's errors most; "total" also asks the rollout to stay with the video. "pose" (Push-T):
+    the published success test's margin, read from latents by a pose probe (refine_probe): max(joint agent and
+    block position error / 20, block angle error / 20 deg) between the probe's poses of the rollout's final latent
+    and of the target latent (< 1 is success). The latent MSE weighs the agent's and the block's keypoints as the
+    encoder placed them; the test weighs position and angle as the task does."""
+    refine_probe: str = ""
+    """The pose probe of refine_cost="pose": a probe saved by gvpwm wm-eval --save-probe for the world model's
+    encoder (a path, or the name of a shipped one); "": the shipped probe of the world model's env
+    (gvpwm_ros/checkpoints/pusht_probe.pt, fitted on the default's encoder). The probe was fitted offline on the
+    training split's latents and states, as the encoder's pose head was; planning still sees only images."""
     refine_horizon: int | None = None
     """h: model steps the refinement rolls each candidate out; None: the whole remaining horizon (the paper). With
     h shorter than the remaining horizon the goal is out of a rollout's reach, so the candidates are ranked by how
@@ -225,6 +234,8 @@ class GVPWMConfig:
         _check_choice(self, "refine_carry", REFINE_CARRY)
         _check_choice(self, "refine_topk_rule", TOPK_RULES)
         _check_choice(self, "refine_ensemble_rule", ENSEMBLE_RULES)
+        if not isinstance(self.refine_probe, str):
+            raise ValueError(f"GVPWMConfig.refine_probe must be a path or a shipped name, got {self.refine_probe!r}")
         if not (isinstance(self.refine_ensemble, (list, tuple))
                 and all(isinstance(x, str) and x for x in self.refine_ensemble)):
             raise ValueError("GVPWMConfig.refine_ensemble must be a list of checkpoint paths or shipped names, got "

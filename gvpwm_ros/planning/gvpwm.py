@@ -27,7 +27,7 @@ import torch.nn.functional as F
 
 from gvpwm_ros.planning.base import History, Planner, PlanningProblem, PlanResult
 from gvpwm_ros.planning.common import (Adam, action_bounds, check_problem, check_step, device_and_dtype, encode_frames,
-                                       encode_history, goal_cost, rollout, squash)
+                                       encode_history, goal_cost, pose_margin, rollout, squash)
 from gvpwm_ros.planning.config import GVPWMConfig
 from gvpwm_ros.world_model.base import LatentWorldModel
 
@@ -247,6 +247,27 @@ def load_ensemble(world_model: LatentWorldModel, names: tuple[str, ...]) -> list
     return members
 
 
+def load_pose_probe(world_model: LatentWorldModel, config: GVPWMConfig) -> torch.nn.Module:
+    """refine_cost="pose"'s probe (config.refine_probe: a path, a shipped name, or "" for the env's shipped probe),
+    checked to read the world model's visual latent and to return a Push-T pose."""
+    from gvpwm_ros.world_model.evaluate import load_probe
+
+    name = config.refine_probe or f"{getattr(getattr(world_model, 'cfg', None), 'env', 'pusht')}_probe"
+    path = Path(name)
+    if not path.exists() and path.suffix == "" and len(path.parts) == 1:
+        path = CHECKPOINT_DIR / f"{name}.pt"
+    if not path.exists():
+        raise FileNotFoundError(f"refine_probe {path} not found (refine_cost='pose' needs a pose probe)")
+    probe = load_probe(path)
+    d_in, d_out = probe.net[0].in_features, probe.net[-1].out_features
+    if d_in != world_model.visual_dim or d_out != 6:
+        raise ValueError(f"refine_probe {path} maps {d_in} latent entries to {d_out}: refine_cost='pose' needs a "
+                         f"Push-T probe (agent xy, block xy, cos, sin) of this world model's {world_model.visual_dim}"
+                         "-entry visual latent")
+    probe.requires_grad_(False)
+    return probe
+
+
 class GVPWMPlanner(Planner):
     """Algorithm 1 behind the Planner interface: reset(problem) encodes the goal and the video plan once;
     plan(history, step) solves the collocation problem from the real state and returns the next chunk's raw actions.
@@ -277,6 +298,8 @@ class GVPWMPlanner(Planner):
         refine_ensemble members' (M, C)); the Subproblem they were rolled out from and the terminal target (W,)."""
         self.ensemble = load_ensemble(world_model, self.config.refine_ensemble)
         """The refine_ensemble world models, loaded and checked against the planner's."""
+        self.probe = load_pose_probe(world_model, self.config) if self.config.refine_cost == "pose" else None
+        """The pose probe of refine_cost="pose"."""
         if self.config.compile:
             self._compile()
 
@@ -491,9 +514,13 @@ class GVPWMPlanner(Planner):
     def _candidate_costs(self, model: LatentWorldModel, sub: Subproblem, heads: torch.Tensor,
                          target: torch.Tensor) -> torch.Tensor:
         """(C,) the refinement's cost of each candidate head (C, h, A) rolled out open loop in `model` from the real
-        history: the terminal cost against `target`, or with refine_cost="total" the whole cost C~ of the rollout."""
+        history: the terminal cost against `target`, with refine_cost="total" the whole cost C~ of the rollout, with
+        "pose" the success test's margin between the probe's poses of the final latent and of `target`."""
         cfg = self.config
         z = rollout(model, sub.z_hist, sub.a_hist, heads, cfg.refine_precision)[..., : self.W]  # (C, h, W)
+        if cfg.refine_cost == "pose":
+            V = model.visual_dim
+            return pose_margin(self.probe, z[:, -1, :V], target[:V])
         costs = goal_cost(z[:, -1], target)
         if cfg.refine_cost == "total":
             h = heads.shape[1]
