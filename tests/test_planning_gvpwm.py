@@ -668,6 +668,66 @@ def test_ensemble_names_resolve_to_the_shipped_checkpoints():
     assert planner.ensemble[0].cfg.hidden == 512 and model.cfg.hidden == 256
 
 
+class PoseIdentity(torch.nn.Module):
+    """A 'probe' whose latent is the pose itself: agent xy, block xy, cos, sin of the block angle."""
+
+    def forward(self, z: torch.Tensor) -> torch.Tensor:
+        return z
+
+
+def test_pose_margin_is_the_success_tests_margin():
+    from gvpwm_ros.planning.common import pose_margin
+
+    goal = torch.tensor([100.0, 100.0, 200.0, 200.0, 1.0, 0.0])
+    rad = np.radians
+    z = torch.tensor([[103.0, 104.0, 200.0, 200.0, np.cos(rad(10)), np.sin(rad(10))],  # 5 / 20, 10 / 20 deg
+                      [100.0, 100.0, 230.0, 240.0, 1.0, 0.0],  # position 50 / 20
+                      [100.0, 100.0, 200.0, 200.0, np.cos(rad(-170)), np.sin(rad(-170))]],  # wraps: 170 deg
+                     dtype=torch.float32)
+    torch.testing.assert_close(pose_margin(PoseIdentity(), z, goal), torch.tensor([0.5, 2.5, 8.5]))
+
+
+def test_pose_refinement_ranks_by_the_probes_margin(tmp_path):
+    from gvpwm_ros.planning.common import pose_margin
+    from gvpwm_ros.world_model.evaluate import Probe, save_probe
+
+    model = small_world_model()
+    torch.manual_seed(3)
+    save_probe(Probe(model.visual_dim, 6), tmp_path / "probe.pt")
+    planner = GVPWMPlanner(model, GVPWMConfig(C=32, refine_cost="pose", refine_probe=str(tmp_path / "probe.pt")))
+    H, D, A, n = model.history, model.latent_dim, model.action_dim, 3
+    g = torch.Generator().manual_seed(1)
+    sub = Subproblem(torch.randn(H, D, generator=g) * 0.5, torch.randn(H - 1, A, generator=g) * 0.5,
+                     torch.zeros(n - 1, 4), torch.randn(4, generator=g) * 0.5)
+    Z, actions = torch.randn(n, D, generator=g) * 0.5, torch.randn(n, A, generator=g).clamp(-1, 1) * 0.5
+    planner.W, planner.generator = 4, torch.Generator().manual_seed(0)
+    planner.low, planner.high = -torch.ones(A), torch.ones(A)
+    chosen, info = planner._refine(sub, Z, actions)
+    heads = planner.last_refinement["heads"]
+    with torch.no_grad():
+        by_hand = pose_margin(planner.probe, rollout(model, sub.z_hist, sub.a_hist, heads)[:, -1, :4], sub.z_goal)
+    torch.testing.assert_close(planner.last_refinement["costs"], by_hand)
+    assert info["refine_index"] == int(by_hand.argmin()) and len(set(by_hand.tolist())) > 1
+    torch.testing.assert_close(chosen, heads[int(by_hand.argmin())])
+
+
+def test_pose_probe_is_checked_against_the_world_model(tmp_path):
+    from gvpwm_ros.planning.factory import default_checkpoint
+    from gvpwm_ros.world_model.evaluate import Probe, save_probe
+    from gvpwm_ros.world_model.model import load_checkpoint
+
+    model = small_world_model()
+    save_probe(Probe(model.visual_dim + 1, 6), tmp_path / "wide.pt")
+    with pytest.raises(ValueError, match="needs a Push-T probe"):
+        GVPWMPlanner(model, GVPWMConfig(refine_cost="pose", refine_probe=str(tmp_path / "wide.pt")))
+    with pytest.raises(FileNotFoundError, match="nowhere.pt"):
+        GVPWMPlanner(model, GVPWMConfig(refine_cost="pose", refine_probe=str(tmp_path / "nowhere.pt")))
+    with pytest.raises(ValueError, match="maps 32 latent entries"):  # "": the shipped Push-T probe, for 32 entries
+        GVPWMPlanner(model, GVPWMConfig(refine_cost="pose"))
+    shipped, _ = load_checkpoint(default_checkpoint("pusht"))
+    assert GVPWMPlanner(shipped, GVPWMConfig(refine_cost="pose")).probe is not None
+
+
 def test_runs_are_deterministic():
     model = pointmass()
     runs = [run_episode(GVPWMPlanner(model, FAST), model, [0, 0, 3], [1, 1], T=3,
@@ -716,7 +776,7 @@ def test_execute_k_steps_per_solve():
                                           ("refine_carry", True), ("commit_final", "no"),
                                           ("refine_topk_rule", "median"), ("refine_ensemble_rule", "min"),
                                           ("refine_ensemble", "pusht_wm_v4_blur"), ("refine_ensemble", [""]),
-                                          ("refine_ensemble", 3)])
+                                          ("refine_ensemble", 3), ("refine_probe", 3), ("refine_cost", "probe")])
 def test_bad_config_values_raise_naming_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         GVPWMConfig(**{field: value})
