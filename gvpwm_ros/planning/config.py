@@ -96,7 +96,11 @@ class GVPWMConfig:
     the published success test's margin, read from latents by a pose probe (refine_probe): max(joint agent and
     block position error / 20, block angle error / 20 deg) between the probe's poses of the rollout's final latent
     and of the target latent (< 1 is success). The latent MSE weighs the agent's and the block's keypoints as the
-    encoder placed them; the test weighs position and angle as the task does."""
+    encoder placed them; the test weighs position and angle as the task does. Push-T T=25, compiled preset:
+    340/450 over nine seeds against 338/450 (paired p = 0.93), although at 100 end states scored in the simulator
+    its pick would succeed in 68 against 63 (bench/refine_candidates.py --probe; results/eval/COMMANDS.md, session
+    22). There, with perfect dynamics (the real final frames encoded), "goal" would rank to 86 of the 87 states
+    any candidate solves: the measure is sound and the gap is the model's dynamics."""
     refine_probe: str = ""
     """The pose probe of refine_cost="pose": a probe saved by gvpwm wm-eval --save-probe for the world model's
     encoder (a path, or the name of a shipped one); "": the shipped probe of the world model's env
