@@ -605,6 +605,19 @@ def test_top_k_refinement_executes_the_mean_of_the_k_best_heads():
     assert picks[4][1]["refine_topk"] == 4
 
 
+def refine_random_problem(planner: GVPWMPlanner, model: WorldModel):
+    """One refinement of `planner` on a random 3-step subproblem of small_world_model's sizes (W = 4, bounds +-1):
+    (the subproblem, the refined actions, the info)."""
+    H, D, A, n = model.history, model.latent_dim, model.action_dim, 3
+    g = torch.Generator().manual_seed(1)
+    sub = Subproblem(torch.randn(H, D, generator=g) * 0.5, torch.randn(H - 1, A, generator=g) * 0.5,
+                     torch.zeros(n - 1, 4), torch.randn(4, generator=g) * 0.5)
+    Z, actions = torch.randn(n, D, generator=g) * 0.5, torch.randn(n, A, generator=g).clamp(-1, 1) * 0.5
+    planner.W, planner.generator = 4, torch.Generator().manual_seed(0)
+    planner.low, planner.high = -torch.ones(A), torch.ones(A)
+    return (sub, *planner._refine(sub, Z, actions))
+
+
 def ensemble_pair(tmp_path):
     """small_world_model and a second model on the same encoder with other predictor weights, saved as checkpoints."""
     from gvpwm_ros.world_model.model import save_checkpoint
@@ -623,14 +636,7 @@ def test_ensemble_refinement_ranks_by_the_members_worst_or_mean_cost(tmp_path, r
     planner = GVPWMPlanner(model, GVPWMConfig(C=32, refine_ensemble=[str(member_path)], refine_ensemble_rule=rule))
     assert planner.config.refine_ensemble == (str(member_path),) and len(planner.ensemble) == 1
     member = planner.ensemble[0]
-    H, D, A, n = model.history, model.latent_dim, model.action_dim, 3
-    g = torch.Generator().manual_seed(1)
-    sub = Subproblem(torch.randn(H, D, generator=g) * 0.5, torch.randn(H - 1, A, generator=g) * 0.5,
-                     torch.zeros(n - 1, 4), torch.randn(4, generator=g) * 0.5)
-    Z, actions = torch.randn(n, D, generator=g) * 0.5, torch.randn(n, A, generator=g).clamp(-1, 1) * 0.5
-    planner.W, planner.generator = 4, torch.Generator().manual_seed(0)
-    planner.low, planner.high = -torch.ones(A), torch.ones(A)
-    chosen, info = planner._refine(sub, Z, actions)
+    sub, chosen, info = refine_random_problem(planner, model)
     heads = planner.last_refinement["heads"]
     by_hand = torch.stack([(rollout(m, sub.z_hist, sub.a_hist, heads)[:, -1, :4] - sub.z_goal).pow(2).mean(-1)
                            for m in (model, member)])
@@ -695,14 +701,7 @@ def test_pose_refinement_ranks_by_the_probes_margin(tmp_path):
     torch.manual_seed(3)
     save_probe(Probe(model.visual_dim, 6), tmp_path / "probe.pt")
     planner = GVPWMPlanner(model, GVPWMConfig(C=32, refine_cost="pose", refine_probe=str(tmp_path / "probe.pt")))
-    H, D, A, n = model.history, model.latent_dim, model.action_dim, 3
-    g = torch.Generator().manual_seed(1)
-    sub = Subproblem(torch.randn(H, D, generator=g) * 0.5, torch.randn(H - 1, A, generator=g) * 0.5,
-                     torch.zeros(n - 1, 4), torch.randn(4, generator=g) * 0.5)
-    Z, actions = torch.randn(n, D, generator=g) * 0.5, torch.randn(n, A, generator=g).clamp(-1, 1) * 0.5
-    planner.W, planner.generator = 4, torch.Generator().manual_seed(0)
-    planner.low, planner.high = -torch.ones(A), torch.ones(A)
-    chosen, info = planner._refine(sub, Z, actions)
+    sub, chosen, info = refine_random_problem(planner, model)
     heads = planner.last_refinement["heads"]
     with torch.no_grad():
         by_hand = pose_margin(planner.probe, rollout(model, sub.z_hist, sub.a_hist, heads)[:, -1, :4], sub.z_goal)
