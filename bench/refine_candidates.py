@@ -28,7 +28,9 @@ also ranked by the success test's own measure read from latents: the probe's age
 final latent against the probe's pose of the goal image's latent, as max(position error / 20, angle error / 20 deg)
 (< 1 is the published success). And two rankings with perfect dynamics, from each candidate's real final frame
 encoded: the latent goal cost (the refinement's own measure) and the probe's. Those say how much of the gap
-between the pick and the best candidate is the model's dynamics and how much the measure it ranks by.
+between the pick and the best candidate is the model's dynamics and how much the measure it ranks by. It also
+reports how far the probe's pose of the predicted final latent, and of the real final frame's latent, is from the
+real final state, for the agent, the block and the block's angle.
 
     .venv/bin/python bench/refine_candidates.py --tasks 38,2,15,3,4 --remaining 5,2 \
         --overrides '{"compile": true}' --out results/bench/refine_candidates_T25.json
@@ -70,10 +72,10 @@ def medoid(heads: torch.Tensor, members: np.ndarray) -> int:
 
 
 def real_outcomes(task, state: np.ndarray, chunks: np.ndarray,
-                  frames_at: int = 0) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+                  frames_at: int = 0) -> np.ndarray | tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(C, 3) position error, angle error (deg) and success of executing each candidate's raw (h, k, 2) actions;
-    with frames_at = R also the (C, R, R, 3) final frames."""
-    goal, out, frames = np.asarray(task.goal_state), [], []
+    with frames_at = R also the (C, R, R, 3) final frames and the (C, 7) final states."""
+    goal, out, frames, finals = np.asarray(task.goal_state), [], [], []
     env = task.make_env(16)  # physics only: the resolution is the rendered observation's
     for candidate in chunks:
         env.set_state(state)
@@ -84,8 +86,9 @@ def real_outcomes(task, state: np.ndarray, chunks: np.ndarray,
         out.append((position, np.degrees(angle), geo.pusht_success(s, goal)))
         if frames_at:
             frames.append(env.render_at(frames_at))
+            finals.append(s)
     out = np.asarray(out, dtype=np.float64)
-    return (out, np.stack(frames)) if frames_at else out
+    return (out, np.stack(frames), np.stack(finals)) if frames_at else out
 
 
 def member_costs(members: list, cands: dict, W: int, precision: str) -> np.ndarray:
@@ -166,7 +169,8 @@ def main() -> None:
             if probe is None:
                 real = real_outcomes(task, states[step * task.frameskip], chunks)
             else:
-                real, finals = real_outcomes(task, states[step * task.frameskip], chunks, wm.cfg.resolution)
+                real, finals, end_states = real_outcomes(task, states[step * task.frameskip], chunks,
+                                                         wm.cfg.resolution)
             cost = cands["costs"].numpy()
             order = np.argsort(cost)
             best, top = int(order[0]), order[:10]
@@ -216,6 +220,17 @@ def main() -> None:
                     row[f"{key}_real"] = real[int(m.argmin())].tolist()
                     row[f"{key}_spearman"] = spearman(m, real[:, 0])
                 row["probe_says_success_share"] = float((measures["probe"] < 1).mean())
+                # Where the model's final pose is wrong: the probe's pose of the predicted and of the real final
+                # latent against the real final state, per part (median over the candidates, and for the pick).
+                with torch.no_grad():
+                    pred, seen = probe(z_end.float()).numpy(), probe(z_true.float()).numpy()
+                for name, pose in (("predicted", pred), ("encoded", seen)):
+                    agent = np.linalg.norm(pose[:, :2] - end_states[:, :2], axis=1)
+                    block = np.linalg.norm(pose[:, 2:4] - end_states[:, 2:4], axis=1)
+                    turn = np.arctan2(pose[:, 5], pose[:, 4]) - end_states[:, 4]
+                    angle = np.degrees(np.abs(np.arctan2(np.sin(turn), np.cos(turn))))
+                    row[f"{name}_pose_error_median"] = [float(np.median(x)) for x in (agent, block, angle)]
+                    row[f"{name}_pose_error_pick"] = [float(x[best]) for x in (agent, block, angle)]
             if members:
                 if planner.config.refine_cost != "goal":
                     raise SystemExit("--ensemble compares terminal goal costs: needs refine_cost='goal'")
@@ -243,6 +258,10 @@ def main() -> None:
     for k in (5, 10, 20):
         summary[f"medoid{k}_real_success"] = float(np.mean([r[f"medoid{k}_real"][2] for r in states]))
         summary[f"top{k}_real_success_share"] = float(np.mean([r[f"top{k}_real_success_share"] for r in states]))
+    if args.probe:
+        for key in ("predicted_pose_error_median", "predicted_pose_error_pick", "encoded_pose_error_median",
+                    "encoded_pose_error_pick"):  # agent units, block units, block angle deg: medians over states
+            summary[key] = np.median([r[key] for r in states], axis=0).tolist()
     if args.tracking:
         for key in ("tracking", "blend"):
             summary[f"{key}_real_success"] = float(np.mean([r[f"{key}_real"][2] for r in states]))
