@@ -52,7 +52,7 @@ from gvpwm_ros.data.tasks import load_taskset
 from gvpwm_ros.envs import pusht_geometry as geo
 from gvpwm_ros.eval.episode import run_episode
 from gvpwm_ros.planning.common import encode_frames, goal_cost, pose_margin, rollout
-from gvpwm_ros.planning.factory import make_planner
+from gvpwm_ros.planning.factory import checkpoint_path, make_planner
 from gvpwm_ros.planning.gvpwm import load_ensemble
 from gvpwm_ros.world_model.evaluate import load_probe
 
@@ -144,7 +144,8 @@ def main() -> None:
                         help="also score the pick by the mean MSE to the video's latents over the rollout")
     parser.add_argument("--proximity", default="", help="comma list of weights B of the distance from A* (see above)")
     parser.add_argument("--shrink", default="", help="comma list of factors F towards A* (see above)")
-    parser.add_argument("--probe", default="", help="a wm-eval probe of the planner's encoder (see above)")
+    parser.add_argument("--probe", default="",
+                        help="a wm-eval probe of the planner's encoder, a path or a shipped name (see above)")
     parser.add_argument("--out", help="JSON file for the figures")
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -155,7 +156,7 @@ def main() -> None:
     if not planner.config.refine or max(remaining) > h_max:
         raise SystemExit(f"--remaining must be <= the refinement horizon ({h_max}) with the refinement on")
     wm, rows = planner.world_model, []
-    probe = load_probe(Path(args.probe)).eval() if args.probe else None
+    probe = load_probe(checkpoint_path(args.probe)).eval() if args.probe else None
     members = load_ensemble(wm, tuple(filter(None, args.ensemble.split(","))))  # checked to share wm's latents
     for i in (int(x) for x in args.tasks.split(",")):
         task = tasks[i]

@@ -11,6 +11,14 @@ CHECKPOINT_DIR = Path(__file__).resolve().parent.parent / "checkpoints"
 METHODS = ("gvpwm", "mpc_cem", "mpc_gd", "unipi")
 
 
+def checkpoint_path(name: str | Path) -> Path:
+    """A checkpoint given as a path, or as the bare name of a shipped one (gvpwm_ros/checkpoints/<name>.pt)."""
+    path = Path(name)
+    if not path.exists() and path.suffix == "" and len(path.parts) == 1:
+        return CHECKPOINT_DIR / f"{path}.pt"
+    return path
+
+
 def default_checkpoint(env: str, kind: str = "wm") -> Path:
     """Shipped checkpoint paths: gvpwm_ros/checkpoints/<env>_wm.pt (world model), <env>_idm.pt (UniPi)."""
     return CHECKPOINT_DIR / f"{env}_{kind}.pt"

@@ -19,7 +19,6 @@ import logging
 import math
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -29,9 +28,8 @@ from gvpwm_ros.planning.base import History, Planner, PlanningProblem, PlanResul
 from gvpwm_ros.planning.common import (Adam, action_bounds, check_problem, check_step, device_and_dtype, encode_frames,
                                        encode_history, goal_cost, pose_margin, rollout, squash)
 from gvpwm_ros.planning.config import GVPWMConfig
+from gvpwm_ros.planning.factory import checkpoint_path
 from gvpwm_ros.world_model.base import LatentWorldModel
-
-CHECKPOINT_DIR = Path(__file__).resolve().parent.parent / "checkpoints"
 
 log = logging.getLogger(__name__)
 
@@ -228,9 +226,7 @@ def load_ensemble(world_model: LatentWorldModel, names: tuple[str, ...]) -> list
                          f"share its latent space), got {type(world_model).__name__}")
     members = []
     for name in names:
-        path = Path(name)
-        if not path.exists() and path.suffix == "" and len(path.parts) == 1:
-            path = CHECKPOINT_DIR / f"{name}.pt"
+        path = checkpoint_path(name)
         model, _ = load_checkpoint(path)
         if (model.latent_dim, model.action_dim, model.history) != (world_model.latent_dim, world_model.action_dim,
                                                                     world_model.history):
@@ -252,10 +248,7 @@ def load_pose_probe(world_model: LatentWorldModel, config: GVPWMConfig) -> torch
     checked to read the world model's visual latent and to return a Push-T pose."""
     from gvpwm_ros.world_model.evaluate import load_probe
 
-    name = config.refine_probe or f"{getattr(getattr(world_model, 'cfg', None), 'env', 'pusht')}_probe"
-    path = Path(name)
-    if not path.exists() and path.suffix == "" and len(path.parts) == 1:
-        path = CHECKPOINT_DIR / f"{name}.pt"
+    path = checkpoint_path(config.refine_probe or f"{getattr(getattr(world_model, 'cfg', None), 'env', 'pusht')}_probe")
     if not path.exists():
         raise FileNotFoundError(f"refine_probe {path} not found (refine_cost='pose' needs a pose probe)")
     probe = load_probe(path)
