@@ -91,26 +91,12 @@ def real_outcomes(task, state: np.ndarray, chunks: np.ndarray,
     return (out, np.stack(frames), np.stack(finals)) if frames_at else out
 
 
-def member_costs(members: list, cands: dict, W: int, precision: str) -> np.ndarray:
-    """(M, C) terminal goal costs of the candidates' rollouts in each further world model (same latent space)."""
-    sub = cands["sub"]
-    out = []
-    with torch.no_grad():
-        for model in members:
-            z = rollout(model, sub.z_hist, sub.a_hist, cands["heads"], precision)[..., :W]
-            out.append(goal_cost(z[:, -1], cands["target"]).numpy())
-    return np.asarray(out)
-
-
-def tracking_costs(wm, cands: dict, W: int, precision: str) -> np.ndarray:
-    """(C,) the mean over the rollout's h steps of the MSE to the video's latents (the terminal step against the
-    refinement's own target): a ranking by the whole remaining path instead of by its end alone (MSE alignment)."""
-    sub = cands["sub"]
-    with torch.no_grad():
-        z = rollout(wm, sub.z_hist, sub.a_hist, cands["heads"], precision)[..., :W]  # (C, h, W)
-        h = z.shape[1]
-        path = torch.cat([sub.video_target[: h - 1], cands["target"][None]])  # (h, W)
-        return goal_cost(z, path).mean(-1).numpy()
+def tracking_costs(z: torch.Tensor, cands: dict) -> np.ndarray:
+    """(C,) the mean over the rollout's h steps (z: (C, h, W)) of the MSE to the video's latents (the terminal step
+    against the refinement's own target): a ranking by the whole remaining path instead of by its end alone."""
+    h = z.shape[1]
+    path = torch.cat([cands["sub"].video_target[: h - 1], cands["target"][None]])  # (h, W)
+    return goal_cost(z, path).mean(-1).numpy()
 
 
 def episode_refinements(task, planner, remaining: list[int]) -> tuple[dict, dict[int, dict]]:
@@ -186,10 +172,15 @@ def main() -> None:
             for k in (5, 10, 20):  # other rules for the pick, scored in the simulator
                 row[f"medoid{k}_real"] = real[medoid(cands["heads"], order[:k])].tolist()
                 row[f"top{k}_real_success_share"] = float(real[order[:k], 2].mean())
+            if args.tracking or probe is not None:  # the planner's own rollout of the candidates, once
+                sub, target = cands["sub"], cands["target"]
+                with torch.no_grad():
+                    z = rollout(wm, sub.z_hist, sub.a_hist, cands["heads"], planner.config.refine_precision)
+                z = z[..., : planner.W]  # (C, h, W)
             if args.tracking:
                 if planner.config.alignment != "mse":
                     raise SystemExit("--tracking compares latents with the video's: needs alignment='mse'")
-                track = tracking_costs(wm, cands, planner.W, planner.config.refine_precision)
+                track = tracking_costs(z, cands)
                 row["tracking_real"] = real[int(track.argmin())].tolist()
                 row["tracking_spearman"] = spearman(track, real[:, 0])
                 blend = cost / np.median(cost) + track / np.median(track)  # each scaled by its typical value
@@ -210,9 +201,8 @@ def main() -> None:
                     for f, out in zip(factors, outs):
                         row[f"shrink{f:g}_real"] = out.tolist()
             if probe is not None:
-                sub, target = cands["sub"], cands["target"]
+                z_end = z[:, -1]
                 with torch.no_grad():
-                    z_end = rollout(wm, sub.z_hist, sub.a_hist, cands["heads"])[:, -1, : planner.W]
                     z_true = encode_frames(wm, finals, planner.device, planner.dtype)[:, : planner.W]
                     measures = {"probe": pose_margin(probe, z_end, target).numpy(),
                                 "true_latent": goal_cost(z_true, target).numpy(),
@@ -235,8 +225,10 @@ def main() -> None:
             if members:
                 if planner.config.refine_cost != "goal":
                     raise SystemExit("--ensemble compares terminal goal costs: needs refine_cost='goal'")
-                every = np.concatenate([cost[None], member_costs(members, cands, planner.W,
-                                                                  planner.config.refine_precision)])
+                with torch.no_grad():  # each member costs the candidates as the planner's refinement would
+                    others = [planner._candidate_costs(m, cands["sub"], cands["heads"], cands["target"]).numpy()
+                              for m in members]
+                every = np.stack([cost, *others])
                 for rule, combined in (("mean", every.mean(0)), ("max", every.max(0))):
                     row[f"ensemble_{rule}_real"] = real[int(combined.argmin())].tolist()
                     row[f"ensemble_{rule}_spearman"] = spearman(combined, real[:, 0])

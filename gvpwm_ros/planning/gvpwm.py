@@ -224,7 +224,7 @@ def load_ensemble(world_model: LatentWorldModel, names: tuple[str, ...]) -> list
     if not hasattr(world_model, "encoder"):
         raise ValueError("GVPWMConfig.refine_ensemble needs a WorldModel with an encoder (to check that the members "
                          f"share its latent space), got {type(world_model).__name__}")
-    members = []
+    members, (device, dtype) = [], device_and_dtype(world_model)
     for name in names:
         path = checkpoint_path(name)
         model, _ = load_checkpoint(path)
@@ -238,7 +238,6 @@ def load_ensemble(world_model: LatentWorldModel, names: tuple[str, ...]) -> list
         if (model.cfg.action_stats, model.cfg.proprio_stats) != (world_model.cfg.action_stats,
                                                                  world_model.cfg.proprio_stats):
             raise ValueError(f"refine_ensemble member {path} normalises actions or proprioception differently")
-        device, dtype = device_and_dtype(world_model)
         members.append(model.to(device=device, dtype=dtype))
     return members
 
