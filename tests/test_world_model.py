@@ -148,6 +148,22 @@ def test_tiny_training_run_end_to_end(tmp_path):
     with pytest.raises(ValueError, match="only predictor fields"):
         train(dataclasses.replace(again, out=str(tmp_path / "bad"), model={"keypoints": 8}))
 
+    # Fine-tuning (predictor_from) starts from the source's predictor: at learning rate 0 it stays bit-identical,
+    # at the default rate it moves; its architecture cannot change, and it needs encoder_from.
+    tune = dataclasses.replace(again, out=str(tmp_path / "tune0"), encoder_from=str(ckpt), predictor_from=True,
+                               model={}, predictor_lr=0.0, predictor_steps=2, pose_loss_weight=1.0)
+    model3, meta3 = load_checkpoint(train(tune))
+    assert meta3["train"]["predictor_from"] == str(ckpt)
+    assert all(torch.equal(a, b) for a, b in zip(model.predictor.state_dict().values(),
+                                                  model3.predictor.state_dict().values()))
+    model4, _ = load_checkpoint(train(dataclasses.replace(tune, out=str(tmp_path / "tune"), predictor_lr=5e-4)))
+    assert not all(torch.equal(a, b) for a, b in zip(model.predictor.state_dict().values(),
+                                                      model4.predictor.state_dict().values()))
+    with pytest.raises(ValueError, match="cannot change"):
+        train(dataclasses.replace(tune, out=str(tmp_path / "bad2"), model={"hidden": 64}))
+    with pytest.raises(ValueError, match="needs encoder_from"):
+        dataclasses.replace(tune, encoder_from="")
+
     # A second dataset mixed into every predictor batch (e.g. planner rollouts): its held-out episodes are logged.
     collect(CollectConfig(env="pusht", split="test", episodes=10, steps=80, workers=1, resolution=32, shard_size=10),
             tmp_path / "extra", progress=False)

@@ -26,6 +26,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "world_model/pose_head.py); 0 = reconstruction only (default 1)")
     parser.add_argument("--encoder-from", default="",
                         help="reuse this checkpoint's frozen encoder: skip stage 1, train a fresh predictor")
+    parser.add_argument("--predictor-from", action="store_true",
+                        help="with --encoder-from: fine-tune that checkpoint's predictor instead of a fresh one")
+    parser.add_argument("--predictor-lr", type=float, default=5e-4,
+                        help="stage 2 peak learning rate (default 5e-4; lower it to fine-tune)")
     parser.add_argument("--window-stride", type=int, default=1,
                         help="predictor windows start every N env steps (frameskip: 5x less encoding)")
     parser.add_argument("--extra-data", nargs="+", default=[], metavar="DIR",
@@ -54,6 +58,7 @@ def main(args: argparse.Namespace) -> int:
                       ae_minutes=args.ae_minutes, pose_weight=args.pose_weight, predictor_minutes=args.predictor_minutes,
                       ae_steps=args.ae_steps, predictor_steps=args.predictor_steps, threads=args.threads,
                       bf16=not args.no_bf16, model=overrides, encoder_from=args.encoder_from,
+                      predictor_from=args.predictor_from, predictor_lr=args.predictor_lr,
                       window_stride=args.window_stride, extra_data=args.extra_data,
                       extra_fraction=args.extra_fraction, pose_loss_weight=args.pose_loss_weight)
     ckpt = train(cfg)

@@ -84,6 +84,9 @@ class TrainConfig:
     """A world-model checkpoint whose pre-trained encoder (with its decoder, config and normalisation statistics)
     is reused frozen: stage 1 is skipped and a fresh predictor trains, e.g. on more data. Only predictor fields
     (hidden, layers, dropout) may then be overridden in `model`."""
+    predictor_from: bool = False
+    """With encoder_from: start stage 2 from that checkpoint's predictor instead of a fresh one (fine-tuning, e.g.
+    with pose_loss_weight > 0 and a lower predictor_lr), so what it learned, on-policy data included, is kept."""
 
     extra_data: list[str] = field(default_factory=list)
     """Stage 2 only: further training datasets, concatenated and mixed into every batch, typically a planner's own
@@ -102,6 +105,8 @@ class TrainConfig:
             self.data = self.data[0] if len(self.data) == 1 else list(self.data)
         if isinstance(self.extra_data, str):
             self.extra_data = [self.extra_data] if self.extra_data else []
+        if self.predictor_from and not self.encoder_from:
+            raise ValueError("predictor_from needs encoder_from: the checkpoint whose predictor is fine-tuned")
         if not self.pose_loss_weight >= 0.0:
             raise ValueError(f"pose_loss_weight must be >= 0, got {self.pose_loss_weight}")
         for name in ("ae_steps", "predictor_steps"):
@@ -447,7 +452,8 @@ PREDICTOR_FIELDS = ("hidden", "layers", "dropout")
 
 
 def predictor_on_encoder(cfg: TrainConfig) -> tuple[WorldModel, dict]:
-    """A model with cfg.encoder_from's encoder and decoder (stage 1 done) and a freshly initialised predictor."""
+    """A model with cfg.encoder_from's encoder and decoder (stage 1 done) and a freshly initialised predictor, or
+    with cfg.predictor_from that checkpoint's predictor (its architecture: `model` may then set dropout only)."""
     source, _ = load_checkpoint(cfg.encoder_from)
     if source.cfg.env != cfg.env:
         raise ValueError(f"{cfg.encoder_from} is a {source.cfg.env} model, not {cfg.env}")
@@ -455,10 +461,18 @@ def predictor_on_encoder(cfg: TrainConfig) -> tuple[WorldModel, dict]:
     if bad:
         raise ValueError(f"with an encoder from {cfg.encoder_from}, only predictor fields {PREDICTOR_FIELDS} can be "
                          f"overridden, got {bad}")
+    if cfg.predictor_from:
+        changed = sorted(k for k in set(cfg.model) - {"dropout"} if cfg.model[k] != getattr(source.cfg, k))
+        if changed:
+            raise ValueError(f"predictor_from fine-tunes {cfg.encoder_from}'s predictor as it is: {changed} cannot "
+                             "change (only dropout)")
     model = WorldModel(WorldModelConfig(**{**source.cfg.to_dict(), **cfg.model}))
     model.encoder.load_state_dict(source.encoder.state_dict())
     model.decoder.load_state_dict(source.decoder.state_dict())
-    return model, {"started": time.strftime("%Y-%m-%d %H:%M:%S"), "ae_done": True, "encoder_from": cfg.encoder_from}
+    if cfg.predictor_from:
+        model.predictor.load_state_dict(source.predictor.state_dict())
+    return model, {"started": time.strftime("%Y-%m-%d %H:%M:%S"), "ae_done": True, "encoder_from": cfg.encoder_from,
+                   "predictor_from": cfg.encoder_from if cfg.predictor_from else ""}
 
 
 def train(cfg: TrainConfig) -> Path:
