@@ -111,6 +111,16 @@ def test_bad_config_is_rejected():
         WorldModelConfig(resolution=30)
 
 
+def test_bf16_is_picked_only_on_cpus_with_bfloat16_units():
+    from gvpwm_ros.world_model.train import TrainConfig, cpu_has_bf16
+
+    assert cpu_has_bf16("processor : 0\nflags : fpu sse2 avx2 avx512f avx512_bf16 amx_tile\n")
+    assert cpu_has_bf16("flags : fpu amx_bf16 amx_tile")
+    assert not cpu_has_bf16("flags : fpu sse2 avx2 avx512f avx512bw")  # an AMD EPYC of these machines: emulated
+    assert TrainConfig().bf16 is cpu_has_bf16()  # None resolves to this CPU's answer
+    assert TrainConfig(bf16=True).bf16 is True and TrainConfig(bf16=False).bf16 is False
+
+
 def test_tiny_training_run_end_to_end(tmp_path):
     from gvpwm_ros.world_model.plots import plot_run
     from gvpwm_ros.world_model.train import TrainConfig, train

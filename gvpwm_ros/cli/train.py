@@ -43,7 +43,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
     parser.add_argument("--model", default="{}", help='WorldModelConfig overrides as JSON, e.g. \'{"keypoints": 16}\'')
-    parser.add_argument("--no-bf16", action="store_true", help="train in float32 (bf16 autocast is the default)")
+    precision = parser.add_mutually_exclusive_group()
+    precision.add_argument("--bf16", dest="bf16", action="store_true", default=None,
+                           help="bf16 autocast for the convolutions (default: where the CPU has bfloat16 units)")
+    precision.add_argument("--no-bf16", dest="bf16", action="store_false",
+                           help="train in float32 (default on CPUs without bfloat16 units, which emulate it slowly)")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -57,7 +61,7 @@ def main(args: argparse.Namespace) -> int:
     cfg = TrainConfig(env=args.env, data=args.data, val=args.val, out=args.out, seed=args.seed,
                       ae_minutes=args.ae_minutes, pose_weight=args.pose_weight, predictor_minutes=args.predictor_minutes,
                       ae_steps=args.ae_steps, predictor_steps=args.predictor_steps, threads=args.threads,
-                      bf16=not args.no_bf16, model=overrides, encoder_from=args.encoder_from,
+                      bf16=args.bf16, model=overrides, encoder_from=args.encoder_from,
                       predictor_from=args.predictor_from, predictor_lr=args.predictor_lr,
                       window_stride=args.window_stride, extra_data=args.extra_data,
                       extra_fraction=args.extra_fraction, pose_loss_weight=args.pose_loss_weight)

@@ -73,8 +73,11 @@ class TrainConfig:
     proprio_loss_weight: float = 0.2
     """Weight of the proprio part of the latent in the predictor loss (keypoints weigh 1)."""
     weight_decay: float = 0.01
-    bf16: bool = True
-    """bf16 autocast for the convolutions (about 2x faster on these CPUs)."""
+    bf16: bool | None = None
+    """bf16 autocast for the convolutions: 2 to 2.5x faster on CPUs with bfloat16 units (AMX, AVX512-BF16), and far
+    slower on CPUs without them, which emulate it (an AMD EPYC, one thread: 15 frames/s encoded against 236 in
+    float32, bench/encode_speed.py). None
+    (the default) picks it where the CPU has the units (cpu_has_bf16); True or False forces it."""
     threads: int = 2
     checkpoint_every_s: float = 300.0
     """How often each stage saves what a resumed run continues from (stage 2: predictor_resume.pt)."""
@@ -105,6 +108,8 @@ class TrainConfig:
             self.data = self.data[0] if len(self.data) == 1 else list(self.data)
         if isinstance(self.extra_data, str):
             self.extra_data = [self.extra_data] if self.extra_data else []
+        if self.bf16 is None:
+            self.bf16 = cpu_has_bf16()
         if self.predictor_from and not self.encoder_from:
             raise ValueError("predictor_from needs encoder_from: the checkpoint whose predictor is fine-tuned")
         if not self.pose_loss_weight >= 0.0:
@@ -115,6 +120,17 @@ class TrainConfig:
                 raise ValueError(f"{name} must be an int >= 0 (0: the wall-clock budget), got {value!r}")
         if not 0.0 < self.extra_fraction < 1.0:
             raise ValueError(f"extra_fraction must be in (0, 1), got {self.extra_fraction}")
+
+
+def cpu_has_bf16(cpuinfo: str | None = None) -> bool:
+    """Whether the CPU computes bfloat16 natively (the avx512_bf16 or amx_bf16 flag of /proc/cpuinfo, or of
+    `cpuinfo`); False where that cannot be read, so an unknown CPU trains in float32, slower at worst by 2.5x."""
+    if cpuinfo is None:
+        try:
+            cpuinfo = Path("/proc/cpuinfo").read_text()
+        except OSError:
+            return False
+    return not {"avx512_bf16", "amx_bf16"}.isdisjoint(cpuinfo.split())
 
 
 class Logger:
