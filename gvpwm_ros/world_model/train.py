@@ -76,8 +76,8 @@ class TrainConfig:
     bf16: bool | None = None
     """bf16 autocast for the convolutions: 2 to 2.5x faster on CPUs with bfloat16 units (AMX, AVX512-BF16), and far
     slower on CPUs without them, which emulate it (an AMD EPYC, one thread: 15 frames/s encoded against 236 in
-    float32, bench/encode_speed.py). None
-    (the default) picks it where the CPU has the units (cpu_has_bf16); True or False forces it."""
+    float32, bench/encode_speed.py). None (the default) picks it where the CPU has the units (cpu_has_bf16); True
+    or False forces it."""
     threads: int = 2
     checkpoint_every_s: float = 300.0
     """How often each stage saves what a resumed run continues from (stage 2: predictor_resume.pt)."""
