@@ -18,7 +18,7 @@ import torch
 
 from gvpwm_ros.data.dataset import load_dataset
 from gvpwm_ros.world_model.model import load_checkpoint
-from gvpwm_ros.world_model.train import Logger, add_proprio_readout, latent_table
+from gvpwm_ros.world_model.train import Logger, add_proprio_readout, cpu_has_bf16, latent_table
 
 
 def main() -> None:
@@ -29,7 +29,7 @@ def main() -> None:
     args = parser.parse_args()
     model, _ = load_checkpoint(args.checkpoint)
     data = load_dataset(args.data, with_obs=False)
-    table = latent_table(model, data, "encode", bf16=True, frames=np.arange(0, data.num_frames, args.every))
+    table = latent_table(model, data, "encode", bf16=cpu_has_bf16(), frames=np.arange(0, data.num_frames, args.every))
     log = Logger(args.checkpoint.parent / "log.jsonl")
     add_proprio_readout(args.checkpoint, torch.from_numpy(table), log)
     model, _ = load_checkpoint(args.checkpoint)
