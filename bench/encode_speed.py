@@ -29,18 +29,18 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     model, _ = load_checkpoint(args.world_model)
-    obs = load_dataset(args.data).obs[: args.frames]
-    result = {"cpu": platform.processor() or platform.machine(), "cpu_has_bf16": cpu_has_bf16(),
-              "threads": args.threads, "frames": len(obs)}
+    obs = next(load_dataset(args.data, with_obs=False).iter_obs())[: args.frames]  # the first shard's frames
+    cpuinfo = Path("/proc/cpuinfo")
+    names = [line.split(":", 1)[1].strip() for line in cpuinfo.read_text().splitlines()
+             if line.startswith("model name")] if cpuinfo.exists() else []
+    result = {"cpu": names[0] if names else platform.processor() or platform.machine(),
+              "cpu_has_bf16": cpu_has_bf16(), "threads": args.threads, "frames": len(obs)}
     for name, bf16 in (("float32", False), ("bf16_autocast", True)):
         encode_frames(model, obs[:128], bf16=bf16)  # warm-up
         t0 = time.perf_counter()
         encode_frames(model, obs, bf16=bf16)
         result[f"{name}_frames_per_s"] = round(len(obs) / (time.perf_counter() - t0), 1)
         print(f"{name}: {result[f'{name}_frames_per_s']} frames/s", flush=True)
-    cpu = [line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
-           if line.startswith("model name")] if Path("/proc/cpuinfo").exists() else []
-    result["cpu"] = cpu[0] if cpu else result["cpu"]
     print(json.dumps(result))
     if args.out:
         Path(args.out).write_text(json.dumps(result, indent=1))

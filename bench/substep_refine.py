@@ -51,11 +51,11 @@ def history_at(j: int, pixels: list, proprio: list, actions: list, k: int) -> Hi
                    np.stack(chunks) if chunks else np.zeros((0, k, 2)))
 
 
-def run_task(planner, task, args: argparse.Namespace) -> dict:
+def run_task(planner, task, index: int, args: argparse.Namespace) -> dict:
     wm, k = planner.world_model, planner.world_model.frameskip
     env = task.make_env(64)
     planner.reset(make_problem(task, "oracle", 64))
-    gen = torch.Generator().manual_seed(1000 + args.seed * 100 + args.task_index)
+    gen = torch.Generator().manual_seed(1000 + args.seed * 100 + index)
     obs = env.observe()
     pixels, proprio, actions = [obs["pixels"]], [obs["proprio"]], []  # every env step
     T, L = task.horizon, task.horizon * k
@@ -68,7 +68,7 @@ def run_task(planner, task, args: argparse.Namespace) -> dict:
             with torch.no_grad():
                 seq = wm.denormalize_actions(planner.executed[step:]).reshape(-1, 2).cpu().numpy()
             seq[:k] = result.actions
-        elif T - j / k < args.E:  # off the grid, near the end: the refinement alone, from the real state
+        else:  # off the grid (only in the last E model steps): the refinement alone, from the real state
             r = L - j
             n = math.ceil(r / k)
             padded = np.zeros((n * k, 2))
@@ -93,7 +93,7 @@ def run_task(planner, task, args: argparse.Namespace) -> dict:
             proprio.append(obs["proprio"])
             actions.append(np.asarray(a))
         seq, j = seq[m:], j + m
-    return {"task": args.task_index, "task_id": task.task_id, "seed": args.seed, "E": args.E, "m": args.m,
+    return {"task": index, "task_id": task.task_id, "seed": args.seed, "E": args.E, "m": args.m,
             "sigma2": args.sigma2, "success": bool(info["success"]), "position_error": float(info["position_error"]),
             "plan_s": plan_s, "substeps": substeps}
 
@@ -131,8 +131,7 @@ def main() -> None:
     planner = make_planner("gvpwm", "pusht", 25, preset="tuned", overrides={"compile": True, "seed": args.seed})
     with open(args.out, "w") as out:
         for index in (int(x) for x in args.tasks.split(",")):
-            args.task_index = index
-            record = run_task(planner, tasks[index], args)
+            record = run_task(planner, tasks[index], index, args)
             out.write(json.dumps(record) + "\n")
             out.flush()
             print(record, flush=True)
