@@ -39,6 +39,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--world-model", default="", help="checkpoint the planner uses (default: shipped)")
     p.add_argument("--shard-size", type=int, default=10, help="episodes per shard file (default 10)")
     p.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="planner config field over the preset, as gvpwm eval run --set (repeatable)")
+    p.add_argument("--branches", type=int, default=0,
+                   help="GVP-WM: refinement candidates executed as episodes of their own at each of the last MPC "
+                        "steps, half the model's best, half drawn (default 0: none)")
+    p.add_argument("--branch-last", type=int, default=10,
+                   help="branch at the MPC steps with at most this many model steps left (default 10)")
+    p.add_argument("--branch-steps", type=int, default=5,
+                   help="model steps each branch executes after its history (default 5)")
 
     t = sub.add_parser("tasks", help="make a fixed task set of held-out expert segments")
     t.add_argument("--env", choices=("pusht", "wall"), required=True)
@@ -64,12 +73,15 @@ def main(args: argparse.Namespace) -> int:
         _print_summary(meta)
         return 0
     if args.action == "collect-planner":
+        from gvpwm_ros.cli.eval import parse_overrides
         from gvpwm_ros.data.planner_rollouts import PlannerCollectConfig, collect_planner
 
         cfg = PlannerCollectConfig(env=args.env, horizon=args.horizon, episodes=args.episodes,
                                    first_task=args.first_task, method=args.method,
                                    preset=args.preset, source=args.source, world_model=args.world_model,
-                                   shard_size=args.shard_size, workers=args.workers)
+                                   overrides=parse_overrides(args.set), shard_size=args.shard_size,
+                                   workers=args.workers, branches=args.branches, branch_last=args.branch_last,
+                                   branch_steps=args.branch_steps)
         meta = collect_planner(cfg, args.out)
         _print_summary(meta)
         return 0

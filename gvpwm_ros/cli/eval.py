@@ -34,7 +34,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, default=Path("results/eval"))
 
 
-def _overrides(pairs: list[str]) -> dict:
+def parse_overrides(pairs: list[str]) -> dict:
+    """--set NAME=VALUE pairs as a dict; a VALUE that parses as JSON is taken as such, any other as a string."""
     out = {}
     for pair in pairs:
         name, sep, value = pair.partition("=")
@@ -59,7 +60,7 @@ def main(args: argparse.Namespace) -> int:
 
     spec = EvalSpec(env=args.env, horizon=args.horizon, method=args.method, source=args.source,
                     severity=args.severity, ablation=args.ablation, n=args.n, world_model=args.world_model,
-                    idm=args.idm, overrides=_overrides(args.set), tag=args.tag, preset=args.preset)
+                    idm=args.idm, overrides=parse_overrides(args.set), tag=args.tag, preset=args.preset)
     path = run_eval(spec, args.out, workers=args.workers)
     records = load_records(path)
     wins = sum(r["success"] for r in records)

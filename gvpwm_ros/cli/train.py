@@ -37,6 +37,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "(gvpwm data collect-planner), one folder per round")
     parser.add_argument("--extra-fraction", type=float, default=0.25,
                         help="share of each predictor batch drawn from --extra-data (default 0.25)")
+    parser.add_argument("--select", choices=("val", "val_extra"), default="val",
+                        help="loss that picks the kept checkpoint: the val set's (default) or the held-out tenth "
+                             "of --extra-data's episodes")
+    parser.add_argument("--rollout", type=int, default=10,
+                        help="autoregressive steps in the predictor's training windows (default 10)")
     parser.add_argument("--pose-loss-weight", type=float, default=0.0,
                         help="predictor loss weight on the pose a linear map reads off the predicted latent "
                              "(block position and angle; default 0: plain latent MSE)")
@@ -64,7 +69,8 @@ def main(args: argparse.Namespace) -> int:
                       bf16=args.bf16, model=overrides, encoder_from=args.encoder_from,
                       predictor_from=args.predictor_from, predictor_lr=args.predictor_lr,
                       window_stride=args.window_stride, extra_data=args.extra_data,
-                      extra_fraction=args.extra_fraction, pose_loss_weight=args.pose_loss_weight)
+                      extra_fraction=args.extra_fraction, pose_loss_weight=args.pose_loss_weight,
+                      select=args.select, rollout=args.rollout)
     ckpt = train(cfg)
     for path in plot_run(args.out, args.val):
         print(f"wrote {path}")

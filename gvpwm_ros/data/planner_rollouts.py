@@ -10,6 +10,13 @@ Tasks are expert segments cut exactly like the evaluation task sets (data/tasks.
 planner for T model steps with the task's video plan, then its actions are replayed in a fresh simulator to keep
 every env step's frame, proprio and state (the simulator is deterministic, the eval episode only keeps model steps).
 The folder is an ordinary dataset (data/dataset.py) whose episodes have kind "planner".
+
+With `branches`, each episode also yields short episodes of kind "branch": in the last MPC steps, some of GVP-WM's
+sampling-refinement candidates are executed in the simulator from the episode's real state. The refinement picks the
+candidate its model costs lowest, so its best-ranked candidates are those whose outcomes the model gets most wrong in
+its own favour (bench/refine_candidates.py: with each candidate's real outcome encoded, the same cost would pick a
+success in 86 of 100 end states, the model's own rollouts in 63). Those pushes with their real outcomes are the data
+a predictor fine-tuned for planning needs (`gvpwm train --encoder-from M --predictor-from --extra-data DIR`).
 """
 
 from __future__ import annotations
@@ -19,7 +26,7 @@ import math
 import os
 import time
 from contextlib import ExitStack
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Callable
@@ -56,12 +63,24 @@ class PlannerCollectConfig:
     """Video source of each task (eval/episode.make_problem)."""
     world_model: str = ""
     """Checkpoint the planner plans with (empty: the shipped one)."""
+    overrides: dict = field(default_factory=dict)
+    """Planner config fields over the preset, as `gvpwm eval run --set` takes them (e.g. {"compile": true})."""
     frameskip: int = 5
     resolution: int = 64
     shard_size: int = 10
     """Episodes per shard file (small: one shard is minutes of planning)."""
     workers: int = 2
     """Processes, one thread each."""
+    branches: int = 0
+    """GVP-WM only: at every MPC step with at most branch_last model steps left, this many of the sampling
+    refinement's candidates are executed from the episode's real state, each as an episode of kind "branch": the
+    model's lowest-cost ones (the pick first) for half of them, draws from the rest for the others. 0: none."""
+    branch_last: int = 10
+    """Branch at the MPC steps with at most this many model steps left (the end, where the refinement decides)."""
+    branch_steps: int = 5
+    """Model steps each branch executes after its history (H - 1 model steps of the real episode before it), so it
+    holds one predictor window of H + branch_steps frames (`gvpwm train --rollout branch_steps`). A candidate
+    shorter than that (fewer steps left) is continued by draws of N(0, sigma2) within the action bounds."""
 
     def __post_init__(self) -> None:
         if self.env not in ("pusht", "wall"):
@@ -78,6 +97,10 @@ class PlannerCollectConfig:
             raise ValueError(f"unknown method {self.method!r}: expected one of {', '.join(METHODS)}")
         if self.shard_size < 1 or self.workers < 1:
             raise ValueError("shard_size and workers must be positive")
+        if self.branches < 0 or self.branch_last < 1 or self.branch_steps < 1:
+            raise ValueError("branches must be >= 0, branch_last and branch_steps >= 1")
+        if self.branches and self.method != "gvpwm":
+            raise ValueError(f"branches need GVP-WM's sampling refinement; method is {self.method!r}")
 
 
 def _segment(args: tuple) -> Task | None:
@@ -119,6 +142,83 @@ def replay_episode(task: Task, actions: np.ndarray, resolution: int) -> dict:
     }
 
 
+def branch_episode(task: Task, episode: dict, start: int, actions: np.ndarray, prefix: int, resolution: int) -> dict:
+    """The real episode's `prefix` env steps before env step `start`, then `actions` (raw, (n, 2)) executed from its
+    state there, in the dataset's episode layout (kind "branch")."""
+    first = start - prefix
+    env = task.make_env(resolution)
+    env.set_state(episode["state"][start])
+    frames, proprio, states = list(episode["obs"][first: start + 1]), list(episode["proprio"][first: start + 1]), \
+        list(episode["state"][first: start + 1])
+    for a in actions:
+        obs, _, _, _, info = env.step(a)
+        frames.append(obs["pixels"])
+        proprio.append(obs["proprio"])
+        states.append(info["state"])
+    return {
+        "obs": np.stack(frames).astype(np.uint8),
+        "proprio": np.stack(proprio).astype(np.float32),
+        "state": np.stack(states).astype(np.float64),
+        "action": np.concatenate([episode["action"][first:start], np.asarray(actions, np.float32),
+                                  np.full((1, 2), np.nan, np.float32)]),
+        "seed": task.seed, "kind": "branch", "layout": episode["layout"],
+    }
+
+
+def branch_heads(refinement: dict, count: int, steps: int, low, high, sigma2: float,
+                 rng: np.random.Generator):
+    """(count, steps, A) normalised candidate heads to execute: the ceil(count / 2) lowest-cost candidates, then
+    draws without replacement from the rest; each continued to `steps` model steps by draws of N(0, sigma2) clipped
+    to [low, high]."""
+    import torch
+
+    heads, costs = refinement["heads"], refinement["costs"]
+    order = torch.argsort(costs).numpy()
+    top = order[: (count + 1) // 2]
+    rest = order[len(top):]
+    drawn = rng.choice(rest, size=min(count - len(top), len(rest)), replace=False)
+    chosen = heads[torch.as_tensor(np.concatenate([top, drawn]).astype(np.int64))]
+    h = chosen.shape[1]
+    if h < steps:
+        more = torch.as_tensor(rng.standard_normal((len(chosen), steps - h, chosen.shape[2])), dtype=chosen.dtype)
+        chosen = torch.cat([chosen, (math.sqrt(sigma2) * more).clamp(low, high)], dim=1)
+    return chosen[:, :steps]
+
+
+def spy_refinements(planner, task: Task, last: int) -> dict[int, dict]:
+    """Wrap planner.plan so that each MPC step with at most `last` model steps left keeps its refinement's candidates
+    (step -> {"heads", "costs"}); undo with `del planner.plan`."""
+    captured, plan = {}, planner.plan
+
+    def spy(history, step):
+        planner.last_refinement = None
+        result = plan(history, step)
+        ref = planner.last_refinement
+        if ref is not None and task.horizon - step <= last:
+            captured[step] = {"heads": ref["heads"].detach().cpu().clone(), "costs": ref["costs"].detach().cpu().clone()}
+        return result
+
+    planner.plan = spy
+    return captured
+
+
+def branches_of(task: Task, episode: dict, captured: dict[int, dict], planner, cfg: "PlannerCollectConfig") -> list[dict]:
+    """The branch episodes of one planner episode (deterministic in the task's seed)."""
+    wm = planner.world_model
+    k, prefix_steps = task.frameskip, wm.history - 1
+    rng = np.random.default_rng([task.seed, 7])
+    low, high = planner.low.detach().cpu(), planner.high.detach().cpu()
+    out = []
+    for step in sorted(captured):
+        if step < prefix_steps:
+            continue
+        heads = branch_heads(captured[step], cfg.branches, cfg.branch_steps, low, high, planner.config.sigma2, rng)
+        raw = wm.denormalize_actions(heads.to(low.dtype)).numpy().reshape(len(heads), -1, 2)
+        out.extend(branch_episode(task, episode, step * k, a.astype(np.float64), prefix_steps * k, cfg.resolution)
+                   for a in raw)
+    return out
+
+
 _WORKER: dict = {}
 
 
@@ -135,7 +235,8 @@ def _load_planner(cfg: PlannerCollectConfig) -> None:
 
     _WORKER["cfg"] = cfg
     _WORKER["planner"] = make_planner(cfg.method, cfg.env, cfg.horizon, world_model=cfg.world_model or None,
-                                      preset=cfg.preset if cfg.method == "gvpwm" else "paper")
+                                      preset=cfg.preset if cfg.method == "gvpwm" else "paper",
+                                      overrides=cfg.overrides or None)
 
 
 def _write_shard(args: tuple) -> tuple[int, list[dict]]:
@@ -148,11 +249,20 @@ def _write_shard(args: tuple) -> tuple[int, list[dict]]:
     if path.exists():
         return shard, []
     eps, summaries = [], []
+    planner = _WORKER["planner"]
     for task in tasks:
-        record = run_episode(task, _WORKER["planner"], cfg.source, cfg.resolution, method=cfg.method)
-        eps.append(replay_episode(task, np.asarray(record["actions"]), cfg.resolution))
+        captured = spy_refinements(planner, task, cfg.branch_last) if cfg.branches else {}
+        try:
+            record = run_episode(task, planner, cfg.source, cfg.resolution, method=cfg.method)
+        finally:
+            if cfg.branches:
+                del planner.plan  # the class's method again
+        episode = replay_episode(task, np.asarray(record["actions"]), cfg.resolution)
+        branches = branches_of(task, episode, captured, planner, cfg) if cfg.branches else []
+        eps.extend([episode, *branches])
         summaries.append({"task_id": task.task_id, "success": record["success"],
-                          "position_error": record["position_error"], "plan_s": record["plan_s"]})
+                          "position_error": record["position_error"], "plan_s": record["plan_s"],
+                          "branches": len(branches)})
     write_shard(path, eps)
     with (Path(out) / "episodes.jsonl").open("a") as f:
         for s in summaries:

@@ -98,6 +98,9 @@ class TrainConfig:
     extra_fraction: float = 0.25
     """Share of each predictor batch drawn from `extra_data` (a small on-policy set would otherwise be ~3 % of
     the windows and barely move the model)."""
+    select: str = "val"
+    """Which loss picks the checkpoint kept: "val" (the val dataset's windows) or "val_extra" (the held-out tenth of
+    `extra_data`'s episodes: for a fine-tune aimed at the planner's distribution, e.g. refinement branches)."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.window_stride, int) or self.window_stride < 1:
@@ -120,6 +123,12 @@ class TrainConfig:
                 raise ValueError(f"{name} must be an int >= 0 (0: the wall-clock budget), got {value!r}")
         if not 0.0 < self.extra_fraction < 1.0:
             raise ValueError(f"extra_fraction must be in (0, 1), got {self.extra_fraction}")
+        if self.select not in ("val", "val_extra"):
+            raise ValueError(f"select must be 'val' or 'val_extra', got {self.select!r}")
+        if self.select == "val_extra" and not self.extra_data:
+            raise ValueError("select='val_extra' needs extra_data: its held-out episodes are what it selects on")
+        if not isinstance(self.rollout, int) or isinstance(self.rollout, bool) or self.rollout < 1:
+            raise ValueError(f"rollout must be an int >= 1, got {self.rollout!r}")
 
 
 def cpu_has_bf16(cpuinfo: str | None = None) -> bool:
@@ -359,15 +368,16 @@ def train_predictor(model: WorldModel, train: Dataset, val: Dataset, cfg: TrainC
             with torch.no_grad():
                 vloss, vm = rollout_loss(model, zv, av, cfg, pose_map)
                 vm.pop("mse_per_step")
-                if extra:  # held-out extra episodes: the planner's distribution (logged, not used to select)
+                if extra:  # held-out extra episodes: the planner's distribution (selects with select="val_extra")
                     vm["val_extra"] = float(rollout_loss(model, *batch(extra["data"], extra["z"], extra["val"]), cfg,
                                                          pose_map)[0])
             model.predictor.train()
             log(stage="predictor", step=step, seconds=round(spent, 1), loss=float(loss.detach()), val_loss=float(vloss),
                 lr=opt.param_groups[0]["lr"], **vm)
             bar.set_postfix(loss=f"{float(loss.detach()):.5f}", val=f"{float(vloss):.5f}")
-            if float(vloss) < best:
-                best = float(vloss)
+            score = float(vloss) if cfg.select == "val" else vm["val_extra"]
+            if score < best:
+                best = score
                 state.update(predictor_step=step, predictor_seconds=spent, best_val=best)
                 save_checkpoint(model, ckpt, {"train": state_for_meta(state, cfg)})
         if time.time() - last_save > cfg.checkpoint_every_s and not budget.done(step, spent):
