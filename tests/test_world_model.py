@@ -189,6 +189,22 @@ def test_tiny_training_run_end_to_end(tmp_path):
     with pytest.raises(ValueError, match="extra_fraction"):
         dataclasses.replace(mixed, extra_fraction=1.0)
     assert mixed.extra_data == [str(tmp_path / "extra")]  # one folder as a string, or a list (one per round)
+    # Selected on the extra data's held-out episodes instead (a fine-tune aimed at them): the checkpoint kept is
+    # the logged step with the lowest val_extra, and its best_val is that loss, not the val set's.
+    on_extra = dataclasses.replace(mixed, out=str(tmp_path / "on_extra"), select="val_extra", rollout=2,
+                                   predictor_steps=1000, predictor_minutes=0.0)
+    _, meta5 = load_checkpoint(train(on_extra))
+    logs = [json.loads(x) for x in (tmp_path / "on_extra" / "log.jsonl").read_text().splitlines()]
+    pred = [r for r in logs if r["stage"] == "predictor"]
+    kept = min(pred, key=lambda r: r["val_extra"])
+    assert [r["step"] for r in pred] == [500, 1000] and meta5["train"]["predictor_step"] == kept["step"]
+    assert meta5["train"]["best_val"] == pytest.approx(kept["val_extra"]) != pytest.approx(kept["val_loss"])
+    with pytest.raises(ValueError, match="needs extra_data"):
+        dataclasses.replace(again, select="val_extra")
+    with pytest.raises(ValueError, match="select"):
+        dataclasses.replace(mixed, select="train")
+    with pytest.raises(ValueError, match="rollout"):
+        dataclasses.replace(mixed, rollout=0)
 
     # A step budget: exactly that many predictor steps, however fast the machine (a tiny time budget is ignored).
     stepped = dataclasses.replace(again, out=str(tmp_path / "stepped"), predictor_minutes=1e-6, predictor_steps=7)
