@@ -128,6 +128,7 @@ def test_collect_planner_branches_execute_the_refinements_candidates_from_the_re
     assert len({data.action[data.episode_start[1 + j] + 10].tobytes() for j in range(4)}) == 4  # four candidates
     summary = json.loads((tmp_path / "b" / "episodes.jsonl").read_text().splitlines()[0])
     assert summary["branches"] == 8
+    assert meta["collection"]["env_steps"] == (4 + 8 * 2) * 5  # the episode's and the branches' simulated steps
 
 
 def test_cli_collect_planner(tmp_path, capsys):

@@ -277,7 +277,7 @@ def collect_planner(cfg: PlannerCollectConfig, out: str | Path, progress: bool =
     shards = range(math.ceil(cfg.episodes / cfg.shard_size))
     n_todo = sum(not (out / shard_name(i)).exists() for i in shards)
     parallel = cfg.workers > 1 and n_todo > 1
-    solved = done = 0
+    solved = done = branched = 0
     with ExitStack() as stack:
         if parallel:
             pool = stack.enter_context(get_context("spawn").Pool(min(cfg.workers, n_todo), initializer=_init_worker,
@@ -297,11 +297,12 @@ def collect_planner(cfg: PlannerCollectConfig, out: str | Path, progress: bool =
         for _, summaries in results:
             done += len(summaries)
             solved += sum(s["success"] for s in summaries)
+            branched += sum(s["branches"] for s in summaries)
             bar.update(len(summaries))
             bar.set_postfix(success=f"{solved}/{done}")
     bar.close()
     elapsed = time.time() - t0
-    steps = done * cfg.horizon * cfg.frameskip
+    steps = (done * cfg.horizon + branched * cfg.branch_steps) * cfg.frameskip  # simulated: branches' histories are copies
     meta = summarise(out, cfg, elapsed, steps)
     (out / "meta.json").write_text(json.dumps(meta, indent=1))
     return meta
