@@ -132,12 +132,14 @@ def main() -> None:
     parser.add_argument("--shrink", default="", help="comma list of factors F towards A* (see above)")
     parser.add_argument("--probe", default="",
                         help="a wm-eval probe of the planner's encoder, a path or a shipped name (see above)")
+    parser.add_argument("--world-model", default="", help="the planner's checkpoint (default: the shipped one)")
     parser.add_argument("--out", help="JSON file for the figures")
     args = parser.parse_args()
     torch.set_num_threads(1)
     remaining = sorted({int(x) for x in args.remaining.split(",")}, reverse=True)
     tasks = load_taskset("pusht", args.horizon, verify=0)[0]
-    planner = make_planner("gvpwm", "pusht", args.horizon, preset=args.preset, overrides=json.loads(args.overrides))
+    planner = make_planner("gvpwm", "pusht", args.horizon, world_model=args.world_model or None, preset=args.preset,
+                           overrides=json.loads(args.overrides))
     h_max = planner.config.refine_horizon or args.horizon
     if not planner.config.refine or max(remaining) > h_max:
         raise SystemExit(f"--remaining must be <= the refinement horizon ({h_max}) with the refinement on")
@@ -272,7 +274,8 @@ def main() -> None:
     print("over the analysed states, success if the rest ran open loop:", json.dumps(summary))
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(json.dumps({"preset": args.preset, "summary": summary, "overrides": json.loads(args.overrides),
+        Path(args.out).write_text(json.dumps({"preset": args.preset, "world_model": args.world_model or "shipped",
+                                              "summary": summary, "overrides": json.loads(args.overrides),
                                               "horizon": args.horizon, "rows": rows}, indent=1))
         print(f"wrote {args.out}")
 

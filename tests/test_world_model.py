@@ -225,6 +225,25 @@ def test_tiny_training_run_end_to_end(tmp_path):
     assert dataclasses.replace(again, data=[str(tmp_path / "train")]).data == str(tmp_path / "train")
 
 
+def test_extra_data_is_held_out_by_seed_so_branches_go_with_their_episode():
+    from gvpwm_ros.data.dataset import _from_arrays
+    from gvpwm_ros.world_model.train import TrainConfig, _extra_windows
+
+    # Five episodes of 11 frames; the 2nd and 3rd share seed 19 (a planner episode and one of its branches).
+    seeds = np.array([10, 19, 19, 23, 39])
+    E, L = len(seeds), 11
+    arrays = {"lengths": np.full(E, L), "proprio": np.zeros((E * L, 4), np.float32),
+              "state": np.zeros((E * L, 7)), "action": np.zeros((E * L, 2), np.float32), "seeds": seeds,
+              "kinds": np.array(["planner", "planner", "branch", "planner", "planner"]), "layouts": np.zeros((E, 0))}
+    data = _from_arrays({"env": "pusht", "resolution": 64}, arrays, None)
+    w = _extra_windows(TrainConfig(), data, torch.zeros(E * L, 3), n=3, k=5)  # one window per episode
+    assert list(data.episode_of(w["val"])) == [1, 2, 4] and list(data.episode_of(w["starts"])) == [0, 3]
+    arrays["seeds"] = np.array([10, 11, 12, 13, 14])  # none ends in 9: nothing to hold out, validate on all
+    w = _extra_windows(TrainConfig(), _from_arrays({"env": "pusht", "resolution": 64}, arrays, None),
+                       torch.zeros(E * L, 3), n=3, k=5)
+    assert len(w["val"]) == len(w["starts"]) == E
+
+
 def test_pose_targets_are_bounded_and_a_linear_head_reads_rigid_keypoints_exactly():
     """Why the head is linear: keypoints fixed on a rigid body give its position and cos/sin angle linearly."""
     from gvpwm_ros.world_model.pose_head import PoseHead, pose_targets

@@ -403,11 +403,14 @@ def _extra_data(model: WorldModel, cfg: TrainConfig) -> Dataset:
 
 
 def _extra_windows(cfg: TrainConfig, data: Dataset, z: torch.Tensor, n: int, k: int) -> dict:
-    """The extra data's window starts with its latents `z`; every 10th episode is held out for the val_extra log."""
+    """The extra data's window starts with its latents `z`; the episodes whose seed ends in 9 (a tenth) are held out
+    for the val_extra log. By seed, not by position: a planner episode and its refinement branches
+    (data/planner_rollouts.py) share their task's seed and start from the same states, so they are held out together
+    and val_extra measures tasks the fine-tune has not seen."""
     starts = data.window_starts(n, k)
     if len(starts) == 0:
         raise ValueError(f"{cfg.extra_data}: no episode is long enough for a {n}-frame window at frame skip {k}")
-    held_out = data.episode_of(starts) % 10 == 9
+    held_out = data.seeds[data.episode_of(starts)] % 10 == 9
     if held_out.all() or not held_out.any():  # too few episodes to hold any out: validate on all of them
         held_out[:] = False
         val = starts
