@@ -127,19 +127,8 @@ def replay_episode(task: Task, actions: np.ndarray, resolution: int) -> dict:
     stepped as given (the planner's float64, as the episode ran them) and stored as the dataset's float32."""
     env = task.make_env(resolution)
     obs = env.observe()
-    frames, proprio, states = [obs["pixels"]], [obs["proprio"]], [env.get_state()]
-    for a in actions:
-        obs, _, _, _, info = env.step(a)
-        frames.append(obs["pixels"])
-        proprio.append(obs["proprio"])
-        states.append(info["state"])
-    return {
-        "obs": np.stack(frames).astype(np.uint8),
-        "proprio": np.stack(proprio).astype(np.float32),
-        "state": np.stack(states).astype(np.float64),
-        "action": np.concatenate([np.asarray(actions, np.float32), np.full((1, 2), np.nan, np.float32)]),
-        "seed": task.seed, "kind": "planner", "layout": np.asarray(task.layout, dtype=np.float64),
-    }
+    return _executed(env, actions, [obs["pixels"]], [obs["proprio"]], [env.get_state()], np.zeros((0, 2)),
+                     task.seed, "planner", np.asarray(task.layout, dtype=np.float64))
 
 
 def branch_episode(task: Task, episode: dict, start: int, actions: np.ndarray, prefix: int, resolution: int) -> dict:
@@ -148,8 +137,16 @@ def branch_episode(task: Task, episode: dict, start: int, actions: np.ndarray, p
     first = start - prefix
     env = task.make_env(resolution)
     env.set_state(episode["state"][start])
-    frames, proprio, states = list(episode["obs"][first: start + 1]), list(episode["proprio"][first: start + 1]), \
-        list(episode["state"][first: start + 1])
+    window = slice(first, start + 1)
+    return _executed(env, actions, list(episode["obs"][window]), list(episode["proprio"][window]),
+                     list(episode["state"][window]), episode["action"][first:start], task.seed, "branch",
+                     episode["layout"])
+
+
+def _executed(env, actions: np.ndarray, frames: list, proprio: list, states: list, past_actions: np.ndarray,
+              seed: int, kind: str, layout: np.ndarray) -> dict:
+    """Step `env` through `actions`, appending each observation to the episode so far (frames, proprio, states
+    and the actions that led to them), and return it in the dataset's episode layout."""
     for a in actions:
         obs, _, _, _, info = env.step(a)
         frames.append(obs["pixels"])
@@ -159,9 +156,9 @@ def branch_episode(task: Task, episode: dict, start: int, actions: np.ndarray, p
         "obs": np.stack(frames).astype(np.uint8),
         "proprio": np.stack(proprio).astype(np.float32),
         "state": np.stack(states).astype(np.float64),
-        "action": np.concatenate([episode["action"][first:start], np.asarray(actions, np.float32),
+        "action": np.concatenate([np.asarray(past_actions, np.float32), np.asarray(actions, np.float32),
                                   np.full((1, 2), np.nan, np.float32)]),
-        "seed": task.seed, "kind": "branch", "layout": episode["layout"],
+        "seed": seed, "kind": kind, "layout": layout,
     }
 
 
