@@ -26,7 +26,6 @@ from gvpwm_ros.world_model.evaluate import load_probe, pose_errors
 from gvpwm_ros.world_model.model import load_checkpoint
 
 
-
 def probe_for(checkpoint: Path) -> Path:
     """The probe of the checkpoint's encoder, as its manifest (<name>.json) names it; pusht_probe without one."""
     manifest = checkpoint.with_suffix(".json")
@@ -52,7 +51,8 @@ def main() -> None:
     result = {"data": args.data, "windows": len(starts), "moved": int(moved.sum()), "models": {}}
     for name in args.models.split(","):
         model, _ = load_checkpoint(checkpoint_path(name))
-        probe = load_probe(probe_for(checkpoint_path(name)))
+        probe_path = probe_for(checkpoint_path(name))
+        probe = load_probe(probe_path)
         V = model.visual_dim
         with torch.no_grad():
             flat = frames.reshape(-1)
@@ -71,7 +71,7 @@ def main() -> None:
             err = pose_errors("pusht", pose, truth)
             row[kind] = {m: np.round(np.median(err[m][moved], axis=0), 2).tolist()
                          for m in ("block_position", "block_angle_deg", "agent_position")}
-        row["probe"] = probe_for(checkpoint_path(name)).name
+        row["probe"] = probe_path.name
         result["models"][name] = row
         print(name, "block units by step: pred", row["pred"]["block_position"], "one-step",
               row["one_step"]["block_position"], "encoded", row["encoded"]["block_position"], "| deg pred",

@@ -47,7 +47,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from gvpwm_ros.data.planner_rollouts import replay_episode
+from gvpwm_ros.data.planner_rollouts import captured_refinements, replay_episode
 from gvpwm_ros.data.tasks import load_taskset
 from gvpwm_ros.envs import pusht_geometry as geo
 from gvpwm_ros.eval.episode import run_episode
@@ -101,19 +101,8 @@ def tracking_costs(z: torch.Tensor, cands: dict) -> np.ndarray:
 
 def episode_refinements(task, planner, remaining: list[int]) -> tuple[dict, dict[int, dict]]:
     """Run one evaluation episode; return its record and, per analysed MPC step, the refinement's candidates."""
-    captured, plan = {}, planner.plan
-
-    def spy(history, step):
-        result = plan(history, step)
-        if task.horizon - step in remaining:
-            captured[step] = planner.last_refinement
-        return result
-
-    planner.plan = spy
-    try:
+    with captured_refinements(planner, lambda step: task.horizon - step in remaining) as captured:
         record = run_episode(task, planner, resolution=planner.world_model.cfg.resolution)
-    finally:
-        del planner.plan  # the class's method again
     return record, captured
 
 

@@ -25,11 +25,11 @@ import json
 import math
 import os
 import time
-from contextlib import ExitStack
+from contextlib import ExitStack, contextmanager, nullcontext
 from dataclasses import asdict, dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Iterator
 
 import numpy as np
 from tqdm import tqdm
@@ -169,7 +169,7 @@ def branch_heads(refinement: dict, count: int, steps: int, low, high, sigma2: fl
     to [low, high]."""
     import torch
 
-    heads, costs = refinement["heads"], refinement["costs"]
+    heads, costs = refinement["heads"].cpu(), refinement["costs"].cpu()
     order = torch.argsort(costs).numpy()
     top = order[: (count + 1) // 2]
     rest = order[len(top):]
@@ -182,38 +182,46 @@ def branch_heads(refinement: dict, count: int, steps: int, low, high, sigma2: fl
     return chosen[:, :steps]
 
 
-def spy_refinements(planner, task: Task, last: int) -> dict[int, dict]:
-    """Wrap planner.plan so that each MPC step with at most `last` model steps left keeps its refinement's candidates
-    (step -> {"heads", "costs"}); undo with `del planner.plan`."""
+@contextmanager
+def captured_refinements(planner, keep: Callable[[int], bool]) -> Iterator[dict[int, dict]]:
+    """While open, planner.plan keeps the sampling refinement's candidates (planner.last_refinement: heads, costs,
+    the subproblem and target) of every MPC step `keep(step)` accepts, as step -> dict; the class's plan after."""
     captured, plan = {}, planner.plan
 
     def spy(history, step):
         planner.last_refinement = None
         result = plan(history, step)
-        ref = planner.last_refinement
-        if ref is not None and task.horizon - step <= last:
-            captured[step] = {"heads": ref["heads"].detach().cpu().clone(), "costs": ref["costs"].detach().cpu().clone()}
+        if planner.last_refinement is not None and keep(step):
+            captured[step] = planner.last_refinement
         return result
 
     planner.plan = spy
-    return captured
+    try:
+        yield captured
+    finally:
+        del planner.plan  # the class's method again
 
 
 def branches_of(task: Task, episode: dict, captured: dict[int, dict], planner, cfg: "PlannerCollectConfig") -> list[dict]:
-    """The branch episodes of one planner episode (deterministic in the task's seed)."""
+    """The branch episodes of one planner episode from its captured refinements (branch_steps_of's MPC steps),
+    deterministic in the task's seed."""
     wm = planner.world_model
     k, prefix_steps = task.frameskip, wm.history - 1
     rng = np.random.default_rng([task.seed, 7])
     low, high = planner.low.detach().cpu(), planner.high.detach().cpu()
     out = []
     for step in sorted(captured):
-        if step < prefix_steps:
-            continue
         heads = branch_heads(captured[step], cfg.branches, cfg.branch_steps, low, high, planner.config.sigma2, rng)
         raw = wm.denormalize_actions(heads.to(low.dtype)).numpy().reshape(len(heads), -1, 2)
         out.extend(branch_episode(task, episode, step * k, a.astype(np.float64), prefix_steps * k, cfg.resolution)
                    for a in raw)
     return out
+
+
+def branch_steps_of(task: Task, planner, cfg: "PlannerCollectConfig") -> Callable[[int], bool]:
+    """Which MPC steps branch: at most cfg.branch_last model steps left, and the H - 1 steps of history before."""
+    first = planner.world_model.history - 1
+    return lambda step: step >= first and task.horizon - step <= cfg.branch_last
 
 
 _WORKER: dict = {}
@@ -248,12 +256,9 @@ def _write_shard(args: tuple) -> tuple[int, list[dict]]:
     eps, summaries = [], []
     planner = _WORKER["planner"]
     for task in tasks:
-        captured = spy_refinements(planner, task, cfg.branch_last) if cfg.branches else {}
-        try:
+        spy = captured_refinements(planner, branch_steps_of(task, planner, cfg)) if cfg.branches else nullcontext({})
+        with spy as captured:
             record = run_episode(task, planner, cfg.source, cfg.resolution, method=cfg.method)
-        finally:
-            if cfg.branches:
-                del planner.plan  # the class's method again
         episode = replay_episode(task, np.asarray(record["actions"]), cfg.resolution)
         branches = branches_of(task, episode, captured, planner, cfg) if cfg.branches else []
         eps.extend([episode, *branches])
