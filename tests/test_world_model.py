@@ -244,6 +244,23 @@ def test_extra_data_is_held_out_by_seed_so_branches_go_with_their_episode():
     assert len(w["val"]) == len(w["starts"]) == E
 
 
+def test_only_the_frames_a_window_reads_are_encoded_for_branch_like_episodes():
+    """A refinement branch is 36 frames (2 model steps of history, 5 ahead): its one 8-frame window at frame skip 5
+    reads every fifth frame, so the other 28 need no encoding (4.5x less for 21,600 branches)."""
+    from gvpwm_ros.data.dataset import _from_arrays
+    from gvpwm_ros.world_model.train import window_frames
+
+    E, L = 3, 36
+    arrays = {"lengths": np.full(E, L), "proprio": np.zeros((E * L, 4), np.float32),
+              "state": np.zeros((E * L, 7)), "action": np.zeros((E * L, 2), np.float32), "seeds": np.arange(E),
+              "kinds": np.array(["branch"] * E), "layouts": np.zeros((E, 0))}
+    data = _from_arrays({"env": "pusht", "resolution": 64}, arrays, None)
+    frames = window_frames(data.window_starts(8, 5), 8, 5)
+    assert list(frames) == [e * L + 5 * j for e in range(E) for j in range(8)]
+    # A longer episode (a planner's, 126 frames) has windows at every env step: all its frames are read.
+    assert len(window_frames(np.arange(126 - 35), 8, 5)) == 126
+
+
 def test_pose_targets_are_bounded_and_a_linear_head_reads_rigid_keypoints_exactly():
     """Why the head is linear: keypoints fixed on a rigid body give its position and cos/sin angle linearly."""
     from gvpwm_ros.world_model.pose_head import PoseHead, pose_targets

@@ -265,6 +265,11 @@ def latent_table(model: WorldModel, data: Dataset, desc: str, bf16: bool = False
     return np.concatenate([visual, proprio], axis=1)
 
 
+def window_frames(starts: np.ndarray, n: int, k: int) -> np.ndarray:
+    """Sorted indices of the frames that n-frame windows at frame skip k, starting at `starts`, read."""
+    return np.unique(np.asarray(starts)[:, None] + k * np.arange(n)[None])
+
+
 def rollout_loss(model: WorldModel, z: torch.Tensor, a: torch.Tensor, cfg: TrainConfig,
                  pose_map: torch.Tensor | None = None) -> tuple[torch.Tensor, dict]:
     """Teacher-forced H-frame history, then `rollout` autoregressive predictions, discounted MSE per step; with a
@@ -303,12 +308,14 @@ def train_predictor(model: WorldModel, train: Dataset, val: Dataset, cfg: TrainC
     k = model.frameskip
     starts = train.window_starts(n, k, stride=cfg.window_stride)
     # Only the frames some window reads are encoded (with window_stride = frameskip, every frameskip-th one).
-    used = np.unique(starts[:, None] + k * np.arange(n)[None])
+    used = window_frames(starts, n, k)
     extra_data = _extra_data(model, cfg) if cfg.extra_data else None
     tables = {"train": lambda: latent_table(model, train, "encode train", bf16=cfg.bf16, frames=used),
               "val": lambda: latent_table(model, val, "encode val", bf16=cfg.bf16)}
     if extra_data is not None:
-        tables["extra"] = lambda: latent_table(model, extra_data, "encode extra", bf16=cfg.bf16)
+        # A refinement branch (36 frames) holds one window, which reads 8 of its frames: the rest are not encoded.
+        extra_used = window_frames(extra_data.window_starts(n, k), n, k)
+        tables["extra"] = lambda: latent_table(model, extra_data, "encode extra", bf16=cfg.bf16, frames=extra_used)
     latents = cached_latents(model, cfg, ckpt.with_name("latents.pt"), tables)
     z_train, z_val = latents["train"], latents["val"]
     val_starts = val.window_starts(n, k)[:: 7][:4096]
