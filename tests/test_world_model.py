@@ -164,6 +164,10 @@ def test_tiny_training_run_end_to_end(tmp_path):
                                model={}, predictor_lr=0.0, predictor_steps=2, pose_loss_weight=1.0)
     model3, meta3 = load_checkpoint(train(tune))
     assert meta3["train"]["predictor_from"] == str(ckpt)
+    # Its starting point is logged on the same windows (at rate 0 the last step's val loss is the start's).
+    tune_log = [json.loads(x) for x in (tmp_path / "tune0" / "log.jsonl").read_text().splitlines()]
+    start, last = tune_log[0], [r for r in tune_log if r["stage"] == "predictor"][-1]
+    assert start["stage"] == "predictor_start" and start["val_loss"] == pytest.approx(last["val_loss"], rel=1e-6)
     assert all(torch.equal(a, b) for a, b in zip(model.predictor.state_dict().values(),
                                                   model3.predictor.state_dict().values()))
     model4, _ = load_checkpoint(train(dataclasses.replace(tune, out=str(tmp_path / "tune"), predictor_lr=5e-4)))

@@ -352,6 +352,20 @@ def train_predictor(model: WorldModel, train: Dataset, val: Dataset, cfg: TrainC
         step, spent, best = saved["step"], saved["spent"], saved["best"]
         state.update(saved["state"])
         log(stage="predictor_resumed", step=step, seconds=round(spent, 1), best_val=best)
+    def validate() -> tuple[torch.Tensor, dict]:
+        model.predictor.eval()
+        with torch.no_grad():
+            vloss, vm = rollout_loss(model, zv, av, cfg, pose_map)
+            vm.pop("mse_per_step")
+            if extra:  # held-out extra episodes: the planner's distribution (selects with select="val_extra")
+                vm["val_extra"] = float(rollout_loss(model, *batch(extra["data"], extra["z"], extra["val"]), cfg,
+                                                     pose_map)[0])
+        model.predictor.train()
+        return vloss, vm
+
+    if cfg.predictor_from and step == 0:  # a fine-tune's starting point, on the same windows its steps are judged on
+        vloss, vm = validate()
+        log(stage="predictor_start", step=0, val_loss=float(vloss), **vm)
     last_save = time.time()
     bar = budget.bar("stage 2 predictor", step, spent)
     while not budget.done(step, spent):
@@ -371,14 +385,7 @@ def train_predictor(model: WorldModel, train: Dataset, val: Dataset, cfg: TrainC
         spent += time.time() - t0
         budget.advance(bar, step, spent)
         if step % 500 == 0 or budget.done(step, spent):
-            model.predictor.eval()
-            with torch.no_grad():
-                vloss, vm = rollout_loss(model, zv, av, cfg, pose_map)
-                vm.pop("mse_per_step")
-                if extra:  # held-out extra episodes: the planner's distribution (selects with select="val_extra")
-                    vm["val_extra"] = float(rollout_loss(model, *batch(extra["data"], extra["z"], extra["val"]), cfg,
-                                                         pose_map)[0])
-            model.predictor.train()
+            vloss, vm = validate()
             log(stage="predictor", step=step, seconds=round(spent, 1), loss=float(loss.detach()), val_loss=float(vloss),
                 lr=opt.param_groups[0]["lr"], **vm)
             bar.set_postfix(loss=f"{float(loss.detach()):.5f}", val=f"{float(vloss):.5f}")
