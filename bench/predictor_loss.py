@@ -10,6 +10,9 @@ thresholds at 20 units).
     python bench/predictor_loss.py data/pusht_planner --episodes-mod 10 9 \
         --checkpoint gvpwm_ros/checkpoints/pusht_wm.pt --checkpoint runs/pusht_dagger1/model.pt \
         --out results/bench/predictor_loss_planner_heldout.json
+
+Since session 24 `gvpwm train` holds its extra data out by seed (a planner episode goes with its refinement
+branches): `--seeds-mod 10 9` selects those windows.
 """
 
 from __future__ import annotations
@@ -66,8 +69,10 @@ def main() -> None:
     parser.add_argument("data", help="dataset folder")
     parser.add_argument("--checkpoint", action="append", required=True, help="world-model checkpoint (repeatable)")
     parser.add_argument("--episodes-mod", type=int, nargs=2, metavar=("M", "R"), default=None,
-                        help="only episodes whose index i has i %% M == R (e.g. 10 9: gvpwm train's held-out "
-                             "extra episodes)")
+                        help="only episodes whose index i has i %% M == R")
+    parser.add_argument("--seeds-mod", type=int, nargs=2, metavar=("M", "R"), default=None,
+                        help="only episodes whose seed s has s %% M == R (10 9: gvpwm train's held-out extra "
+                             "episodes, a planner episode with its refinement branches)")
     parser.add_argument("--rollout", type=int, default=10, help="autoregressive steps (default 10, as training)")
     parser.add_argument("--probe", default=str(CHECKPOINTS / "pusht_probe.pt"),
                         help="Push-T probe of the checkpoints' (shared) encoder; '' for none")
@@ -81,6 +86,9 @@ def main() -> None:
     if args.episodes_mod:
         m, r = args.episodes_mod
         starts = starts[data.episode_of(starts) % m == r]
+    if args.seeds_mod:
+        m, r = args.seeds_mod
+        starts = starts[data.seeds[data.episode_of(starts)] % m == r]
     starts = starts[:: max(1, len(starts) // args.max_windows)][: args.max_windows]
     if len(starts) == 0:
         raise SystemExit(f"{args.data}: no windows of {model.history + args.rollout} frames")
@@ -90,7 +98,8 @@ def main() -> None:
         print(json.dumps(r))
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps({"data": args.data, "episodes_mod": args.episodes_mod, "windows": int(len(starts)),
+        args.out.write_text(json.dumps({"data": args.data, "episodes_mod": args.episodes_mod,
+                                        "seeds_mod": args.seeds_mod, "windows": int(len(starts)),
                                         "rows": rows}, indent=1))
         print(f"wrote {args.out}")
 
