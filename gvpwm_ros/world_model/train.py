@@ -352,6 +352,7 @@ def train_predictor(model: WorldModel, train: Dataset, val: Dataset, cfg: TrainC
         step, spent, best = saved["step"], saved["spent"], saved["best"]
         state.update(saved["state"])
         log(stage="predictor_resumed", step=step, seconds=round(spent, 1), best_val=best)
+
     def validate() -> tuple[torch.Tensor, dict]:
         model.predictor.eval()
         with torch.no_grad():
