@@ -79,3 +79,33 @@ def test_latched_task_reaches_a_late_subscriber(ros_env):
     finally:
         _stop(publisher)
     assert received == to_plain(sample("Task"))
+
+
+RACE = """
+import sys
+import rclpy
+from rclpy.context import Context
+from gvpwm_ros.ros.node import try_shutdown
+
+
+def racing(self):  # try_shutdown's ok() check passes, then rclpy's SIGINT thread shuts the context down first
+    handle = self._Context__context
+    assert handle.ok()
+    handle.shutdown()
+    handle.shutdown()  # try_shutdown's own shutdown, as rclpy makes it: rcl says it was already called
+
+
+Context.try_shutdown = racing
+rclpy.init()
+(try_shutdown if sys.argv[1] == "ours" else rclpy.try_shutdown)()
+print("clean", rclpy.ok())
+"""
+
+
+def test_shutdown_tolerates_the_sigint_handler_winning_the_race(ros_env):
+    """Seen once: a node stopped by SIGINT exited 1 with "rcl_shutdown already called". The race, replayed with
+    rclpy's real context, fails plain rclpy.try_shutdown and leaves gvpwm_ros.ros.node.try_shutdown clean."""
+    run = [subprocess.run([sys.executable, "-c", RACE, who], env=ros_env, capture_output=True, text=True, timeout=60)
+           for who in ("rclpy", "ours")]
+    assert run[0].returncode != 0 and "rcl_shutdown already called" in run[0].stderr
+    assert run[1].returncode == 0 and run[1].stdout.strip() == "clean False", run[1].stderr

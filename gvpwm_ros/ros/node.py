@@ -31,6 +31,21 @@ def dump_stacks_on_sigusr1() -> None:
     faulthandler.register(signal.SIGUSR1, file=sys.stderr, all_threads=True)
 
 
+def try_shutdown() -> None:
+    """rclpy.try_shutdown() that tolerates rclpy's own SIGINT handler winning a race: it shuts the context down from
+    its own thread, and when that lands between try_shutdown's ok() check and its shutdown, rcl raises "rcl_shutdown
+    already called". The context is then down, as asked; any other failure, or a context still up, is raised.
+    Seen once in the test suite, in a publisher stopped by SIGINT."""
+    import rclpy
+    from rclpy._rclpy_pybind11 import RCLError
+
+    try:
+        rclpy.try_shutdown()
+    except RCLError:
+        if rclpy.ok():
+            raise
+
+
 def run(make_node, args=None) -> int:
     apply_to_current_process()
     import rclpy
@@ -63,7 +78,7 @@ def run(make_node, args=None) -> int:
         try:
             if node is not None:
                 node.destroy_node()
-            rclpy.try_shutdown()
+            try_shutdown()
         finally:
             faulthandler.cancel_dump_traceback_later()
     return code

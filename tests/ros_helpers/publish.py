@@ -17,6 +17,7 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 
 from gvpwm_ros.ros import qos
+from gvpwm_ros.ros.node import try_shutdown
 from messages import qos_name, sample
 
 
@@ -44,7 +45,7 @@ def main() -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        rclpy.try_shutdown()
+        try_shutdown()
     return 0
 
 

@@ -16,6 +16,7 @@ import time
 import rclpy
 
 from gvpwm_ros.ros import qos
+from gvpwm_ros.ros.node import try_shutdown
 from messages import qos_name, sample, to_plain
 
 
@@ -35,7 +36,7 @@ def main() -> int:
         while not received and time.monotonic() < deadline:
             rclpy.spin_once(node, timeout_sec=0.1)
     finally:
-        rclpy.try_shutdown()
+        try_shutdown()
     if not received:
         print(f"no {args.kind} on {args.topic} within {args.timeout} s", file=sys.stderr)
         return 3
