@@ -20,7 +20,7 @@ from pathlib import Path
 
 from gvpwm_ros.ros.environment import apply_to_current_process
 from gvpwm_ros.ros.graph import TOPICS, message_class, qos_profile
-from gvpwm_ros.ros.node import dump_stacks_on_sigusr1, try_shutdown
+from gvpwm_ros.ros.node import dump_stacks_on_sigusr1
 from gvpwm_ros.ros.node_params import RECORDER
 
 IGNORED = ("/rosout", "/parameter_events")
@@ -135,7 +135,7 @@ def main(args=None) -> int:
         if recorder is not None:
             recorder.close()
             recorder.node.destroy_node()
-        try_shutdown()
+        rclpy.try_shutdown()
     return 0
 
 
