@@ -87,3 +87,21 @@ def test_dry_run_moves_nothing(setup, monkeypatch, capsys):
           str(ckpt), "--runs", str(runs), "--dry-run")
     assert sorted(p.name for p in runs.iterdir()) == before
     assert f"promote  {names['cand']} -> {names['old']}" in capsys.readouterr().out
+
+
+def test_new_tag_maps_the_candidates_tags_onto_the_defaults_tagged_runs(setup, monkeypatch):
+    """--new-tag compiled: compiled_cand -> compiled, compiled_cand_seed3 -> compiled_seed3."""
+    tmp, runs, ckpt, names = setup
+    sha = hashlib.sha256(b"candidate").hexdigest()[:16]
+    _run(runs, sha, preset="tuned", world_model="c.pt", tag="compiled_cand", overrides={"compile": True})
+    _run(runs, sha, preset="tuned", world_model="c.pt", tag="compiled_cand_seed3", overrides={"compile": True})
+    _main(monkeypatch, "--env", "pusht", "--tag", "compiled_cand", "--new-tag", "compiled", "--archive",
+          str(tmp / "arch"), "--checkpoint", str(ckpt), "--runs", str(runs))
+    for tag in ("compiled", "compiled_seed3"):
+        name = EvalSpec(preset="tuned", tag=tag, overrides={"compile": True}).name
+        spec = json.loads((runs / f"{name}.spec.json").read_text())
+        assert spec["tag"] == tag and spec["world_model"] is None and spec["overrides"] == {"compile": True}
+        assert all(r["tag"] == tag for r in promote.read_records(runs / f"{name}.jsonl"))
+    # The v4blur-tagged runs are not this candidate's: archived, not promoted.
+    assert not (runs / f"{names['cand']}.jsonl").exists() and (tmp / "arch" / "runs" / f"{names['cand']}.jsonl").exists()
+    assert promote.candidate_tag("compiled_candidate", "compiled_cand", "compiled") is None
