@@ -1,4 +1,5 @@
-"""`gvpwm eval run|report`: planners on the fixed task sets, and the tables and plots of all runs."""
+"""`gvpwm eval run|report|compare`: planners on the fixed task sets, the tables and plots of all runs, and two runs
+set side by side task by task."""
 
 from __future__ import annotations
 
@@ -6,7 +7,8 @@ import argparse
 import json
 from pathlib import Path
 
-HELP = "evaluate planners on the fixed task sets (run), write summary.json, REPORT.md and plots (report)"
+HELP = ("evaluate planners on the fixed task sets (run), write summary.json, REPORT.md and plots (report), pair runs "
+        "task by task (compare)")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -32,6 +34,42 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p = sub.add_parser("report", help="summary.json, REPORT.md (with intervals and paired tests), "
                                       "comparisons.json and plots from every run under --out")
     p.add_argument("--out", type=Path, default=Path("results/eval"))
+    c = sub.add_parser("compare", help="run A against each run B on their shared tasks: successes, the tasks only "
+                                       "one solved, McNemar's exact p")
+    c.add_argument("a", help="run A: a .jsonl file, or a run's name under --runs")
+    c.add_argument("b", nargs="+", help="runs B, the same way")
+    c.add_argument("--runs", type=Path, default=Path("results/eval/runs"), help="folder of run names")
+    c.add_argument("--json", action="store_true", help="print one JSON object per pair instead of a table")
+
+
+def resolve_run(name: str, runs: Path) -> Path:
+    """A run's records file: the path itself, or RUNS/NAME.jsonl (the name as `gvpwm eval run` prints it)."""
+    for path in (Path(name), runs / name, runs / f"{name}.jsonl"):
+        if path.is_file():
+            return path
+    raise FileNotFoundError(f"no run {name!r}: neither a file nor {runs / (name + '.jsonl')}")
+
+
+def compare(a: str, bs: list[str], runs: Path) -> list[dict]:
+    """Run A against each run B, task by task (gvpwm_ros.eval.stats.paired_outcomes)."""
+    from gvpwm_ros.eval.runner import load_records
+    from gvpwm_ros.eval.stats import paired_outcomes
+
+    def outcomes(name: str) -> dict[str, bool]:
+        path = resolve_run(name, runs)
+        records = load_records(path)
+        if not records:
+            raise ValueError(f"{path} holds no episode")
+        return {r["task_id"]: bool(r["success"]) for r in records}
+
+    first = outcomes(a)
+    rows = []
+    for b in bs:
+        p = paired_outcomes(first, outcomes(b))
+        rows.append({"a": a, "b": b, "tasks": p.tasks, "a_successes": p.both + p.a_only,
+                     "b_successes": p.both + p.b_only, "a_only": p.a_only, "b_only": p.b_only,
+                     "p_value": round(p.p_value, 4)})
+    return rows
 
 
 def parse_overrides(pairs: list[str]) -> dict:
@@ -49,6 +87,19 @@ def parse_overrides(pairs: list[str]) -> dict:
 
 
 def main(args: argparse.Namespace) -> int:
+    if args.action == "compare":
+        rows = compare(args.a, args.b, args.runs)
+        if args.json:
+            for row in rows:
+                print(json.dumps(row))
+            return 0
+        print(f"A = {args.a}")
+        print("| B | tasks | A solved | B solved | only A | only B | p |")
+        print("|---|---|---|---|---|---|---|")
+        for r in rows:
+            print(f"| {r['b']} | {r['tasks']} | {r['a_successes']} | {r['b_successes']} | {r['a_only']} | "
+                  f"{r['b_only']} | {r['p_value']:.3f} |")
+        return 0
     if args.action == "report":
         from gvpwm_ros.eval.report import write_report
 
