@@ -317,8 +317,10 @@ def tuned_config(env: str, horizon: int) -> GVPWMConfig:
     the same preset, v3 (a predictor trained on the planner's own rollouts as well) gives T=25 39/50 (seed 1:
     37/50), v4 (v3's recipe on 6,000 episodes, pusht_wm_v4.pt) 39, 41 and 40 of 50 on three planner seeds and T=50
     33/50, the default of sessions 14 to 18 (v4 with its encoder distilled for motion blur, pusht_wm_v4_blur.pt) 40
-    and 40, T=50 31/50, and the default since session 19 (that encoder with a width-256 predictor) 38, 38 and 33,
-    T=50 34, 36 and 33 of 50."""
+    and 40, T=50 31/50, the default of sessions 19 to 25 (that encoder with a width-256 predictor) 38, 38 and 33,
+    T=50 34, 36 and 33 of 50, session 26's (that predictor fine-tuned on refinement branches) 43, 40 and 41, and
+    the default since session 27 (the weight average of three such fine-tunes) 0.83 over seven seeds eager and
+    0.89 over thirteen compiled, T=50 42/50."""
     config = paper_config(env, horizon)
     config = dataclasses.replace(config, alignment="mse", lambda_v=1000.0, I_alm=10, O_alm=10, gamma=2.8)
     if env == "pusht":
