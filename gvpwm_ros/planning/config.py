@@ -207,7 +207,10 @@ class GVPWMConfig:
     compiles when the planner is built (25-40 s the first time, about 6 s from PyTorch's on-disk cache); where
     compiling fails, the planner logs why and keeps the eager gradient. Off by default: the eager solver starts at
     once and runs anywhere. The rounding differs (gradients agree to ~1e-5 relative), and the solve amplifies
-    rounding as it does any 1e-7 change of its input, so single episodes differ as they do between two CPUs."""
+    rounding as it does any 1e-7 change of its input, so single episodes differ as they do between two CPUs.
+    Over many episodes it also solves more: Push-T T=25, tuned preset, planner seeds 0 to 12, 580/650 compiled
+    against 546/650 eager (paired p = 0.004). Both gradients are float32-accurate (within 1e-5 of a float64
+    reference, bench/gradient_agreement.py), so why is not known; prefer it where a C++ compiler is at hand."""
 
     def __post_init__(self) -> None:
         for name in ("compile", "commit_final"):
@@ -319,8 +322,9 @@ def tuned_config(env: str, horizon: int) -> GVPWMConfig:
     33/50, the default of sessions 14 to 18 (v4 with its encoder distilled for motion blur, pusht_wm_v4_blur.pt) 40
     and 40, T=50 31/50, the default of sessions 19 to 25 (that encoder with a width-256 predictor) 38, 38 and 33,
     T=50 34, 36 and 33 of 50, session 26's (that predictor fine-tuned on refinement branches) 43, 40 and 41, and
-    the default since session 27 (the weight average of three such fine-tunes) 0.83 over seven seeds eager and
-    0.89 over thirteen compiled, T=50 42/50."""
+    the default since session 27 (the weight average of three such fine-tunes) 0.84 over thirteen seeds eager and
+    0.89 over eighteen compiled (798/900), T=50 42/50. Averages with a fourth or fifth fine-tune were level
+    (session 28)."""
     config = paper_config(env, horizon)
     config = dataclasses.replace(config, alignment="mse", lambda_v=1000.0, I_alm=10, O_alm=10, gamma=2.8)
     if env == "pusht":
