@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import dataclasses
 import json
 import platform
 from pathlib import Path
@@ -50,27 +51,25 @@ def main() -> None:
         raise SystemExit("torch.compile failed here (see the warning above): nothing to compare")
     compiled, planner.compiled = planner.compiled, None  # plan with the eager gradient; compare the other two
     eager = gvpwm.lagrangian_gradient
-    wm64 = copy.deepcopy(planner.world_model).double()  # the float64 reference: which float32 path is nearer it?
+    # The float64 reference (which float32 path is nearer it?): a planner on a float64 copy of the model, whose
+    # action bounds and actions_of are float64 too; never solved with, only its action map is used.
+    planner64 = gvpwm.GVPWMPlanner(copy.deepcopy(planner.world_model).double(),
+                                   dataclasses.replace(planner.config, compile=False))
     rows: list[tuple[float, ...]] = []
 
-    def reference(wm, cfg, sub, x, lam, rho, dtype):
+    def reference(of: gvpwm.GVPWMPlanner, sub, x, lam, rho):
         n, D = lam.shape
+        dtype = of.dtype
         sub = gvpwm.Subproblem(*(t.to(dtype) for t in (sub.z_hist, sub.a_hist, sub.video_target, sub.z_goal)))
         xr = x.detach().to(dtype).clone().requires_grad_(True)
-        low, high = planner.low, planner.high
-        planner.low, planner.high = low.to(dtype), high.to(dtype)
-        try:
-            L = gvpwm.augmented_lagrangian_terms(wm, cfg, sub, xr[: n * D].view(n, D),
-                                                 planner.actions_of(xr[n * D :].view(n, -1)), lam.to(dtype),
-                                                 rho)["lagrangian"]
-        finally:
-            planner.low, planner.high = low, high
+        L = gvpwm.augmented_lagrangian_terms(of.world_model, of.config, sub, xr[: n * D].view(n, D),
+                                             of.actions_of(xr[n * D :].view(n, -1)), lam.to(dtype), rho)["lagrangian"]
         return torch.autograd.grad(L, xr)[0]
 
     def probe(wm, cfg, sub, Z, actions, lam, rho, x):
         got = eager(wm, cfg, sub, Z, actions, lam, rho, x)
-        ref = reference(wm, cfg, sub, x, lam, rho, torch.float32)
-        ref64 = reference(wm64, cfg, sub, x, lam, rho, torch.float64)
+        ref = reference(planner, sub, x, lam, rho)
+        ref64 = reference(planner64, sub, x, lam, rho)
         comp = compiled(sub, x, lam, rho)
         err = lambda a, b: float((a.double() - b).norm() / b.norm())  # noqa: E731
         rows.append((float(rho), err(got, ref.double()), err(comp, ref.double()), err(got, ref64), err(comp, ref64),
