@@ -5,8 +5,8 @@ A 50-task success rate mixes tasks a planner always fails with tasks it solves o
 task, the runs that solved it, prints how many tasks were solved on k of the n runs, and, with --other, how often
 a second method (e.g. UniPi, deterministic) solved the tasks of each count.
 
-    .venv/bin/python bench/seed_spread.py results/eval/runs/pusht_T25_gvpwm_oracle_tuned_compiled.jsonl \
-        results/eval/runs/pusht_T25_gvpwm_oracle_tuned_compiled_seed{1,2,3,4,5,6,7,8}.jsonl \
+    .venv/bin/python bench/seed_spread.py results/eval/runs/pusht_T25_gvpwm_oracle_tuned.jsonl \
+        results/eval/runs/pusht_T25_gvpwm_oracle_tuned_seed{1,2,3,4,5,6,7,8}.jsonl \
         --other results/eval/runs/pusht_T25_unipi_oracle.jsonl --out results/bench/seed_spread_T25_compiled.json
 """
 

@@ -15,7 +15,7 @@ Two processes split the tasks (2 cores):
 
     .venv/bin/python bench/substep_refine.py --tasks $(seq -s, 0 24) --E 5 --m 1 --out A.jsonl &
     .venv/bin/python bench/substep_refine.py --tasks $(seq -s, 25 49) --E 5 --m 1 --out B.jsonl
-    .venv/bin/python bench/substep_refine.py --compare A.jsonl B.jsonl --baseline compiled
+    .venv/bin/python bench/substep_refine.py --compare A.jsonl B.jsonl [--baseline TAG]
 
 --compare pairs the episodes with an eval run of the same planner seed (`--baseline TAG` names the run
 results/eval/runs/pusht_T25_gvpwm_oracle_tuned_TAG.jsonl) and prints the paired counts and the sign test.
@@ -101,7 +101,7 @@ def run_task(planner, task, index: int, args: argparse.Namespace) -> dict:
 def compare(files: list[str], baseline: str) -> None:
     records = [json.loads(line) for f in files for line in open(f)]
     base = {json.loads(line)["task_id"]: json.loads(line)["success"]
-            for line in open(RUNS / f"pusht_T25_gvpwm_oracle_tuned_{baseline}.jsonl")}
+            for line in open(RUNS / ("pusht_T25_gvpwm_oracle_tuned" + (f"_{baseline}" if baseline else "") + ".jsonl"))}
     wins = sum(r["success"] and not base[r["task_id"]] for r in records)
     losses = sum(base[r["task_id"]] and not r["success"] for r in records)
     print(f"{len(records)} episodes: {sum(r['success'] for r in records)} solved against "
@@ -119,7 +119,8 @@ def main() -> None:
     parser.add_argument("--C", type=int, default=500, help="candidates per off-grid re-ranking")
     parser.add_argument("--out", help="JSON lines, one record per episode")
     parser.add_argument("--compare", nargs="+", help="record files to pair with --baseline instead of running")
-    parser.add_argument("--baseline", default="compiled", help="eval run tag to pair with (same planner seed)")
+    parser.add_argument("--baseline", default="", help="eval run tag to pair with (same planner seed; default: "
+                        "the untagged run, compiled since session 29 retagged the runs)")
     args = parser.parse_args()
     if args.compare:
         compare(args.compare, args.baseline)

@@ -47,7 +47,7 @@ def test_two_task_end_to_end_eval_and_report(tmp_path, wm_path):
     run_eval(EvalSpec(env="pusht", horizon=25, method="mpc_cem", source="none", n=1, world_model=wm_path,
                       overrides={"samples": 16, "topk": 4, "iterations": 2}), tmp_path, workers=1, progress=False)
     tuned = EvalSpec(env="pusht", horizon=25, method="gvpwm", source="oracle", n=1, world_model=wm_path,
-                     overrides=CHEAP, preset="tuned")
+                     overrides={**CHEAP, "compile": False}, preset="tuned")  # the preset compiles; not here
     assert tuned.name == "pusht_T25_gvpwm_oracle_tuned"
     assert load_records(run_eval(tuned, tmp_path, workers=1, progress=False))[0]["preset"] == "tuned"
     summary, report = write_report(tmp_path)

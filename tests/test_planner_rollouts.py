@@ -106,7 +106,7 @@ def test_collect_planner_branches_execute_the_refinements_candidates_from_the_re
     """Each branch starts with the real episode's history; the first at an MPC step is the refinement's pick, whose
     first chunk is what the episode executed; the rest of each branch is its actions executed from the real state."""
     cfg = PlannerCollectConfig(episodes=1, horizon=4, shard_size=1, workers=1, branches=4, branch_last=3,
-                               branch_steps=2, overrides={"I_alm": 2, "O_alm": 2, "C": 20})
+                               branch_steps=2, overrides={"I_alm": 2, "O_alm": 2, "C": 20, "compile": False})
     meta = collect_planner(cfg, tmp_path / "b", progress=False)
     # MPC steps 2 and 3 have at most 3 steps left and the H - 1 = 2 steps of history before them: 2 x 4 branches.
     assert meta["episodes"]["kinds"] == {"planner": 1, "branch": 8}

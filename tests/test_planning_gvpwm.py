@@ -808,7 +808,8 @@ def test_tuned_preset_departs_from_the_paper_only_where_documented():
         tuned, paper = tuned_config(env, T), paper_config(env, T)
         changed = {f.name for f in dataclasses.fields(tuned) if getattr(tuned, f.name) != getattr(paper, f.name)}
         short_ranking = {"refine_horizon"} if env == "pusht" else set()  # Wall's model holds over the horizon
-        assert changed == {"alignment", "lambda_v", "I_alm", "O_alm", "gamma"} | short_ranking, changed
+        assert changed == {"alignment", "lambda_v", "I_alm", "O_alm", "gamma", "compile"} | short_ranking, changed
+        assert tuned.compile and not paper.compile  # the compiled gradient: same function, faster (session 29)
         assert tuned.refine_horizon == (5 if env == "pusht" else None) and paper.refine_horizon is None
         assert tuned.alignment == "mse" and tuned.lambda_v > paper.lambda_v and tuned.I_alm * tuned.O_alm == 100
         # The penalty still reaches rho_max within the solve, as the paper's schedule does.

@@ -1,7 +1,8 @@
 # make demo: one Push-T task (the first of the shipped T=25 set) with the oracle video plan, GVP-WM on the shipped
 # checkpoint (gvpwm_ros/checkpoints/pusht_wm.pt) with the preset tuned for it (gvpwm_ros.planning.config.tuned_config:
-# MSE video alignment, lambda_v = 1000, 100 Adam steps per MPC step, the refinement ranked over 5 model steps;
-# 38/50 T=25 tasks in 6 to 10 s each, and 2/10 at the paper's settings, results/eval/REPORT.md).
+# MSE video alignment, lambda_v = 1000, 100 Adam steps per MPC step, the refinement ranked over 5 model steps, the
+# gradient compiled, which takes 6-40 s when the planner is built; 0.89 of the T=25 tasks over 18 planner seeds in
+# about 3.6 s each, and 2/10 at the paper's settings, results/eval/REPORT.md).
 # preset: paper runs the paper's Appendix C configuration.
 # Lockstep; the graph stops when the episode ends.
 #   gvpwm launch pusht_demo --record bags/demo && gvpwm analyze bags/demo
@@ -18,3 +19,4 @@ nodes:
   planner_node:
     method: gvpwm
     preset: tuned
+    prepare: pusht:25  # build (and compile) the planner before sim_node starts

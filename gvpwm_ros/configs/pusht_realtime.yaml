@@ -1,6 +1,6 @@
 # Push-T T=25 in real time: physics at the env's 10 Hz control rate whatever the planner does; the latest command
-# is held, commands more than stale_steps model steps old are dropped. GVP-WM with the tuned preset and its
-# gradient compiled (planner_overrides compile), oracle plan. prepare builds and compiles the planner before
+# is held, commands more than stale_steps model steps old are dropped. GVP-WM with the tuned preset (which
+# compiles its gradient), oracle plan. prepare builds and compiles the planner before
 # planner_node subscribes to observations, so the episode starts after the compile (6-40 s). Its solve fits the
 # 0.5 s model step on these 2 cores: p50 0.23 s, p95 0.30 s (results/bench/ros_latency_tuned_compiled.md); eager
 # on the same host p50 0.40 s, p95 0.52 s (ros_latency_tuned_s20.md); the paper's settings take ~4 s a solve.
@@ -18,5 +18,4 @@ nodes:
   planner_node:
     method: gvpwm
     preset: tuned
-    planner_overrides: {compile: true}
     prepare: pusht:25

@@ -205,12 +205,13 @@ class GVPWMConfig:
     steps, 2.4x at 13, 3.3x at 1 (bench/planner_speed.py --compile); a tuned T=25 episode plans in 0.6 of the eager
     time. It needs a C++ compiler and
     compiles when the planner is built (25-40 s the first time, about 6 s from PyTorch's on-disk cache); where
-    compiling fails, the planner logs why and keeps the eager gradient. Off by default: the eager solver starts at
-    once and runs anywhere. The rounding differs (gradients agree to ~1e-5 relative), and the solve amplifies
+    compiling fails, the planner logs why and keeps the eager gradient. Off in this dataclass (the eager solver
+    starts at once and runs anywhere), on in the tuned preset since session 29. The rounding differs (gradients agree to ~1e-5 relative), and the solve amplifies
     rounding as it does any 1e-7 change of its input, so single episodes differ as they do between two CPUs.
     Over many episodes it also solves more: Push-T T=25, tuned preset, planner seeds 0 to 12, 580/650 compiled
     against 546/650 eager (paired p = 0.004). Both gradients are float32-accurate (within 1e-5 of a float64
-    reference, bench/gradient_agreement.py), so why is not known; prefer it where a C++ compiler is at hand."""
+    reference, bench/gradient_agreement.py), so why is not known; --set compile=false (eval) or planner_overrides
+    {"compile": false} (planner_node) turns it off."""
 
     def __post_init__(self) -> None:
         for name in ("compile", "commit_final"):
@@ -324,9 +325,12 @@ def tuned_config(env: str, horizon: int) -> GVPWMConfig:
     T=50 34, 36 and 33 of 50, session 26's (that predictor fine-tuned on refinement branches) 43, 40 and 41, and
     the default since session 27 (the weight average of three such fine-tunes) 0.84 over thirteen seeds eager and
     0.89 over eighteen compiled (798/900), T=50 42/50. Averages with a fourth or fifth fine-tune were level
-    (session 28)."""
+    (session 28).
+    Since session 29 the preset also compiles the solver's gradient (compile = True; the eager runs are kept,
+    tagged eager): Push-T T=25 plans in 0.6 of the eager time and solves more (580 against 546 of 650 over planner
+    seeds 0 to 12, paired p = 0.004); Wall 50/50 at T=25 either way."""
     config = paper_config(env, horizon)
-    config = dataclasses.replace(config, alignment="mse", lambda_v=1000.0, I_alm=10, O_alm=10, gamma=2.8)
+    config = dataclasses.replace(config, alignment="mse", lambda_v=1000.0, I_alm=10, O_alm=10, gamma=2.8, compile=True)
     if env == "pusht":
         config = dataclasses.replace(config, refine_horizon=5)
     return config

@@ -61,8 +61,8 @@ PLANNER_NODE = (
           "lockstep sim_node re-sends unanswered observations"),
     Param("publish_imagined", False, "publish the decoded imagined frames of each GVP-WM solve on imagined"),
     Param("prepare", "", "build the planner for this env:horizon (e.g. pusht:25) before subscribing to "
-          "observations, so that a compile (planner_overrides {\"compile\": true}) is done before sim_node, "
-          "which waits for this subscription, starts; empty: build it at the first task"),
+          "observations, so that a compile (preset tuned, or planner_overrides {\"compile\": true}) is done before "
+          "sim_node, which waits for this subscription, starts; empty: build it at the first task"),
 )
 
 RECORDER = (
