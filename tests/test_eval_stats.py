@@ -5,9 +5,9 @@ import json
 import pytest
 
 from gvpwm_ros.eval.compare import (load_runs, paired_against_baselines, paired_against_default_model,
-                                    pool_seeds)
+                                    pool_seeds, seeds_against_baselines)
 from gvpwm_ros.eval.report import plot_intervals
-from gvpwm_ros.eval.stats import paired_outcomes, sign_test_p, wilson_interval
+from gvpwm_ros.eval.stats import paired_outcomes, sign_test_p, task_difference, wilson_interval
 
 
 def test_wilson_interval_against_hand_computed_values():
@@ -89,3 +89,37 @@ def test_seeds_pool_and_runs_pair_on_the_same_tasks(tmp_path):
     assert (variant["a"], variant["b"]) == ("small", "gvpwm_seed1")  # the default's run at the same seed
     assert (variant["tasks"], variant["a_only"], variant["b_only"]) == (2, 1, 0)
     assert paired_against_default_model(loaded, {"pusht": "none of them"}) == []
+
+
+def test_seeds_against_a_baseline_count_tasks_by_the_share_of_seeds_that_solved_them(tmp_path):
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    # Five tasks; GVP-WM's three seeds solve 3/3, 2/3, 1/3, 0/3 and 3/3 of them, UniPi tasks 1, 2 and 4.
+    _write_run(runs, "gvpwm", {}, [True, True, False, False, True])
+    _write_run(runs, "gvpwm_seed1", {"overrides": {"seed": 1}, "tag": "seed1"}, [True, True, True, False, True])
+    _write_run(runs, "gvpwm_seed2", {"overrides": {"seed": 2}, "tag": "seed2"}, [True, False, False, False, True])
+    _write_run(runs, "gvpwm_other", {"overrides": {"seed": 3}, "tag": "other_seed3"}, [False] * 5)  # another family
+    _write_run(runs, "gvpwm_mb10", {"source": "mb10"}, [True] * 5)  # one seed only: no row
+    _write_run(runs, "unipi", {"method": "unipi", "preset": None}, [False, True, True, False, True], model="idm0")
+    _write_run(runs, "unipi_mb10", {"method": "unipi", "preset": None, "source": "mb10"}, [False] * 5,
+               model="idm0")
+    [row] = seeds_against_baselines(load_runs(runs))
+    assert (row["a"], row["b"], row["seeds"], row["tasks"]) == ("gvpwm", "unipi", [0, 1, 2], 5)
+    assert (row["a_successes"], row["a_episodes"], row["b_successes"]) == (9, 15, 3)
+    # Task 0: 1 > 0, ahead; task 1: 2/3 < 1 and task 2: 1/3 < 1, behind; task 3: 0 = 0 and task 4: 1 = 1, level.
+    assert (row["tasks_a_ahead"], row["tasks_b_ahead"]) == (1, 2)
+    assert row["difference"] == pytest.approx((1 - 1 / 3 - 2 / 3) / 5, abs=1e-4)  # 9/15 against 3/5: level
+    assert row["p_value"] == pytest.approx(task_difference([1, -1 / 3, -2 / 3, 0, 0])["p_value"], abs=1e-4)
+
+
+def test_task_difference_against_exact_values():
+    # Six tasks all +1: the sign-flip p is the chance that six fair signs all agree, 2 / 64.
+    six = task_difference([1.0] * 6)
+    assert six["difference"] == 1.0 and six["ci95"] == [1.0, 1.0]
+    assert six["p_value"] == pytest.approx(2 / 64, abs=0.003)
+    level = task_difference([0.5, -0.5, 0.0, 0.0])
+    assert level["difference"] == 0.0 and level["p_value"] == 1.0 and level["ci95"][0] <= 0 <= level["ci95"][1]
+    assert task_difference([0.0, 0.0])["p_value"] == 1.0
+    assert task_difference([0.2, -0.1, 0.4]) == task_difference([0.2, -0.1, 0.4])  # seeded
+    with pytest.raises(ValueError, match="non-empty"):
+        task_difference([])

@@ -6,7 +6,9 @@ untagged run with seed1, seed2, ...), as COMMANDS.md names them. The tag keeps a
 the code between them changed (a new summation order acts as a new seed).
 
 Paired: GVP-WM against each baseline on the same tasks (the issue's targets compare them), and a world-model
-variant against the shipped default at the same planner seed.
+variant against the shipped default at the same planner seed. GVP-WM's seeds against a baseline: per task, the
+share of seeds that solved it against the baseline's (a single run: 0 or 1), tested with the task as the unit
+(stats.task_difference).
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from functools import cached_property
 from pathlib import Path
 
 from gvpwm_ros.eval.runner import checkpoint_digest, load_records
-from gvpwm_ros.eval.stats import paired_outcomes, wilson_interval
+from gvpwm_ros.eval.stats import paired_outcomes, task_difference, wilson_interval
 
 BASELINES = ("unipi", "mpc_cem", "mpc_gd")
 
@@ -123,20 +125,60 @@ def _pair_row(kind: str, a: Run, b: Run) -> dict:
     return row
 
 
+def _baseline_of(a: Run, b: Run) -> bool:
+    """Whether baseline run b is what GVP-WM run a is compared with: its env and horizon, and UniPi on the same
+    video source and severity, MPC-CEM and MPC-GD (which see no video) against GVP-WM's oracle run."""
+    same = (a.spec["env"], a.spec["horizon"]) == (b.spec["env"], b.spec["horizon"])
+    if b.spec["method"] == "unipi":
+        same &= (a.spec["source"], a.spec.get("severity")) == (b.spec["source"], b.spec.get("severity"))
+    else:
+        same &= a.spec["source"] == "oracle"
+    return same and bool(set(a.outcomes) & set(b.outcomes))
+
+
+def _untagged(runs: list[Run]) -> list[Run]:
+    return [r for r in runs if not r.spec.get("tag") and not r.spec.get("ablation")]
+
+
 def paired_against_baselines(runs: list[Run]) -> list[dict]:
-    """Each untagged GVP-WM run (no ablation) against each untagged baseline run of its env and horizon: UniPi on
-    the same video source and severity; MPC-CEM and MPC-GD, which see no video, against GVP-WM's oracle run."""
-    plain = [r for r in runs if not r.spec.get("tag") and not r.spec.get("ablation")]
+    """Each untagged GVP-WM run (no ablation) against each untagged baseline run (_baseline_of)."""
+    plain = _untagged(runs)
+    return [_pair_row("baseline", a, b) for a in plain if a.spec["method"] == "gvpwm"
+            for b in plain if b.spec["method"] in BASELINES and _baseline_of(a, b)]
+
+
+def seeds_against_baselines(runs: list[Run]) -> list[dict]:
+    """The untagged GVP-WM run with its seeds (seed1, seed2, ...: pool_seeds' untagged family, same checkpoint)
+    against each baseline it is paired with: per task, the share of its seeds that solved it minus the baseline's
+    success, and stats.task_difference of those (mean, 95 % interval over tasks, sign-flip p). Ahead and behind
+    count the tasks where the share is above or below the baseline's."""
+    plain = _untagged(runs)
     rows = []
-    for a in (r for r in plain if r.spec["method"] == "gvpwm"):
-        for b in (r for r in plain if r.spec["method"] in BASELINES):
-            same = (a.spec["env"], a.spec["horizon"]) == (b.spec["env"], b.spec["horizon"])
-            if b.spec["method"] == "unipi":
-                same &= (a.spec["source"], a.spec.get("severity")) == (b.spec["source"], b.spec.get("severity"))
-            else:
-                same &= a.spec["source"] == "oracle"
-            if same and set(a.outcomes) & set(b.outcomes):
-                rows.append(_pair_row("baseline", a, b))
+    for a in (r for r in plain if r.spec["method"] == "gvpwm" and r.seed == 0):
+        by_seed: dict[int, Run] = {}
+        for r in sorted(runs, key=lambda r: r.name):
+            if (r.spec["method"], r.family, r.checkpoint) == ("gvpwm", "", a.checkpoint) \
+                    and r.setting(with_seed=False) == a.setting(with_seed=False):
+                by_seed.setdefault(r.seed, r)  # a seed run twice: the first by name counts, as in pool_seeds
+        seeds = [by_seed[k] for k in sorted(by_seed)]
+        if len(seeds) < 2:
+            continue
+        for b in (r for r in plain if r.spec["method"] in BASELINES and _baseline_of(a, r)):
+            tasks = sorted(set(b.outcomes).intersection(*(r.outcomes for r in seeds)))
+            share = {t: sum(r.outcomes[t] for r in seeds) / len(seeds) for t in tasks}
+            diffs = [share[t] - b.outcomes[t] for t in tasks]
+            test = task_difference(diffs)
+            row = {"env": a.spec["env"], "horizon": a.spec["horizon"], "source": a.spec["source"],
+                   "a": a.name, "b": b.name, "a_method": "gvpwm", "a_preset": _preset(a),
+                   "b_method": b.spec["method"], "b_preset": _preset(b), "seeds": [r.seed for r in seeds],
+                   "tasks": len(tasks), "a_successes": sum(r.outcomes[t] for r in seeds for t in tasks),
+                   "a_episodes": len(tasks) * len(seeds), "b_successes": sum(b.outcomes[t] for t in tasks),
+                   "tasks_a_ahead": sum(x > 0 for x in diffs), "tasks_b_ahead": sum(x < 0 for x in diffs),
+                   "difference": round(test["difference"], 4), "ci95": [round(x, 4) for x in test["ci95"]],
+                   "p_value": round(test["p_value"], 4)}
+            if a.spec.get("severity") is not None:
+                row["severity"] = a.spec["severity"]
+            rows.append(row)
     return rows
 
 

@@ -176,7 +176,8 @@ def _p(p: float) -> str:
     return "< 0.001" if p < 0.001 else f"{p:.3f}"
 
 
-def render_comparisons(pooled: list[dict], baselines: list[dict], models: list[dict]) -> str:
+def render_comparisons(pooled: list[dict], baselines: list[dict], models: list[dict],
+                       seeded: list[dict] | None = None) -> str:
     """The report's sections on uncertainty (compare.py's rows): seeds pooled with intervals, and the paired tests."""
     def table(header: list[str], body: list[list[str]]) -> str:
         return _table(header, body) if body else "(none among these runs)"
@@ -210,6 +211,19 @@ def render_comparisons(pooled: list[dict], baselines: list[dict], models: list[d
 
     header = ["env", "T", "source", "severity", "A", "B", "tasks", "A solved", "B solved", "A only", "B only", "p"]
     out += [table(header, rows(baselines))]
+    out += ["", "The same with GVP-WM's planner seeds (the untagged run and its seedK runs), the task as the unit: "
+            "per task, the share of A's seeds that solved it minus B's success; the mean of those (A - B) with its "
+            "95 % bootstrap interval over tasks, and p of the sign-flip test. A ahead and B ahead count the tasks "
+            "where the share is above or below. (Pooling the seeds' discordant pairs into one McNemar test would "
+            "count a deterministic baseline's result on a task once per seed, and give too small a p.)", ""]
+    out += [table(["env", "T", "source", "severity", "A", "seeds", "B", "tasks", "A solved", "B solved",
+                   "A ahead", "B ahead", "A - B", "95 % interval", "p"],
+                  [[r["env"], str(r["horizon"]), r["source"], str(r.get("severity", "")),
+                    f"{_display(r['a_method'], r['a_preset'])} ({r['a']})", ", ".join(map(str, r["seeds"])),
+                    f"{_display(r['b_method'], r['b_preset'])} ({r['b']})", str(r["tasks"]),
+                    f"{r['a_successes']}/{r['a_episodes']}", f"{r['b_successes']}/{r['tasks']}",
+                    str(r["tasks_a_ahead"]), str(r["tasks_b_ahead"]), f"{r['difference']:+.3f}",
+                    f"{r['ci95'][0]:+.3f} to {r['ci95'][1]:+.3f}", _p(r["p_value"])] for r in seeded or []])]
     out += ["", "World-model variants against the shipped default, with the same planner seed and settings:", ""]
     out += [table(header, rows(models))]
     return "\n".join(out) + "\n"
@@ -307,6 +321,7 @@ def comparisons(out_dir: Path = RESULTS_DIR) -> dict:
     runs = compare.load_runs(Path(out_dir) / "runs")
     defaults = compare.default_checkpoints({r.spec["env"] for r in runs})
     return {"seeds_pooled": compare.pool_seeds(runs), "paired_baselines": compare.paired_against_baselines(runs),
+            "seeds_against_baselines": compare.seeds_against_baselines(runs),
             "paired_world_models": compare.paired_against_default_model(runs, defaults),
             "default_world_models": defaults}
 
@@ -328,7 +343,7 @@ def write_report(out_dir: Path = RESULTS_DIR) -> tuple[Path, Path]:
     except ValueError:  # outside the working directory: the absolute path
         shown = str(runs_dir)
     uncertainty = render_comparisons(compared["seeds_pooled"], compared["paired_baselines"],
-                                     compared["paired_world_models"])
+                                     compared["paired_world_models"], compared["seeds_against_baselines"])
     plots = "\n".join(f"![{p.stem}]({p.name})" for p in figures)
     text = render_report(rows, shown) + "\n" + uncertainty + "\n## Plots\n\n" + plots + "\n"
     report.write_text(text)

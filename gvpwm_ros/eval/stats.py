@@ -11,6 +11,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 Z95 = 1.959963984540054
 """The standard normal's 97.5 % quantile: a two-sided 95 % interval."""
 
@@ -67,3 +69,21 @@ def paired_outcomes(a: dict[str, bool], b: dict[str, bool]) -> Paired:
         counts[(bool(a[task]), bool(b[task]))] += 1
     return Paired(len(shared), counts[(True, True)], counts[(True, False)], counts[(False, True)],
                   counts[(False, False)])
+
+
+def task_difference(diffs: list[float] | np.ndarray, resamples: int = 100_000, seed: int = 0) -> dict:
+    """Per-task differences d_t = (share of A's planner seeds that solved task t) - (B's share), tested with the
+    task as the unit: the mean difference, its 95 % bootstrap interval over tasks, and the two-sided p of the
+    sign-flip test (under "neither is better" each task's difference is as likely negated). Seeded Monte Carlo,
+    so a report is reproducible. Why not McNemar on the seeds' pooled discordant pairs: a deterministic baseline's
+    outcome on a task would count once per seed, as if every seed met a fresh task, and its p would be too small."""
+    d = np.asarray(diffs, dtype=float)
+    if d.ndim != 1 or len(d) == 0:
+        raise ValueError(f"task_difference needs a non-empty list of per-task differences, got shape {d.shape}")
+    rng = np.random.default_rng(seed)
+    means = d[rng.integers(0, len(d), size=(resamples, len(d)))].mean(1)
+    signs = rng.choice(np.array([-1.0, 1.0]), size=(resamples, len(d)))
+    observed = abs(d.sum())
+    p = float(((np.abs(signs @ d) >= observed - 1e-9).sum() + 1) / (resamples + 1)) if observed > 0 else 1.0
+    lo, hi = np.percentile(means, [2.5, 97.5])
+    return {"difference": float(d.mean()), "ci95": [float(lo), float(hi)], "p_value": p}
