@@ -328,7 +328,7 @@ def tuned_config(env: str, horizon: int) -> GVPWMConfig:
     (session 28).
     Since session 29 the preset also compiles the solver's gradient (compile = True; the eager runs are kept,
     tagged eager): Push-T T=25 plans in 0.6 of the eager time and solves more (580 against 546 of 650 over planner
-    seeds 0 to 12, paired p = 0.004); Wall 50/50 at T=25 either way."""
+    seeds 0 to 12, paired p = 0.004), 1013/1150 = 0.88 over 23 seeds; Wall 50/50 at T=25 and 50 either way."""
     config = paper_config(env, horizon)
     config = dataclasses.replace(config, alignment="mse", lambda_v=1000.0, I_alm=10, O_alm=10, gamma=2.8, compile=True)
     if env == "pusht":
