@@ -6,7 +6,7 @@ import pytest
 
 from gvpwm_ros.eval.compare import (load_runs, paired_against_baselines, paired_against_default_model,
                                     pool_seeds, seeds_against_baselines)
-from gvpwm_ros.eval.report import plot_intervals
+from gvpwm_ros.eval.report import plot_intervals, seed_list
 from gvpwm_ros.eval.stats import paired_outcomes, sign_test_p, task_difference, wilson_interval
 
 
@@ -123,3 +123,9 @@ def test_task_difference_against_exact_values():
     assert task_difference([0.2, -0.1, 0.4]) == task_difference([0.2, -0.1, 0.4])  # seeded
     with pytest.raises(ValueError, match="non-empty"):
         task_difference([])
+
+
+def test_seed_list_shortens_runs_of_consecutive_seeds():
+    assert seed_list([0, 1, 2, 5, 7, 8]) == "0 to 2, 5, 7, 8"
+    assert seed_list(list(range(23))) == "0 to 22" and seed_list([3]) == "3" and seed_list([]) == ""
+    assert seed_list([4, 2, 3, 9]) == "2 to 4, 9"  # in order whatever the input's

@@ -172,6 +172,20 @@ def render_report(rows: list[dict], runs_dir: str = "results/eval/runs") -> str:
     return "\n".join(out)
 
 
+def seed_list(seeds: list[int]) -> str:
+    """Planner seeds as a reader scans them: runs of three or more consecutive seeds as "a to b" ([0, 1, 2, 5, 7, 8]
+    -> "0 to 2, 5, 7, 8")."""
+    parts, i = [], 0
+    seeds = sorted(seeds)
+    while i < len(seeds):
+        j = i
+        while j + 1 < len(seeds) and seeds[j + 1] == seeds[j] + 1:
+            j += 1
+        parts += [f"{seeds[i]} to {seeds[j]}"] if j - i >= 2 else [str(k) for k in seeds[i : j + 1]]
+        i = j + 1
+    return ", ".join(parts)
+
+
 def _p(p: float) -> str:
     return "< 0.001" if p < 0.001 else f"{p:.3f}"
 
@@ -190,7 +204,7 @@ def render_comparisons(pooled: list[dict], baselines: list[dict], models: list[d
     method = [" ".join(filter(None, (_display(r["method"], r["preset"]), r.get("ablation")))) for r in pooled]
     body = [[r["env"], str(r["horizon"]), name, r["source"], str(r.get("severity", "")),
              json.dumps(r["overrides"]) if r.get("overrides") else "",
-             r["tag"], r["checkpoint"], ", ".join(map(str, r["seeds"])),
+             r["tag"], r["checkpoint"], seed_list(r["seeds"]),
              " / ".join(f"{k}/{r['tasks']}" for k in r["per_seed"]),
              f"{r['success']:.2f}", f"{r['ci95'][0]:.2f} to {r['ci95'][1]:.2f}", f"{r['plan_s_mean']:.1f}"]
             for r, name in zip(pooled, method)]
@@ -219,7 +233,7 @@ def render_comparisons(pooled: list[dict], baselines: list[dict], models: list[d
     out += [table(["env", "T", "source", "severity", "A", "seeds", "B", "tasks", "A solved", "B solved",
                    "A ahead", "B ahead", "A - B", "95 % interval", "p"],
                   [[r["env"], str(r["horizon"]), r["source"], str(r.get("severity", "")),
-                    f"{_display(r['a_method'], r['a_preset'])} ({r['a']})", ", ".join(map(str, r["seeds"])),
+                    f"{_display(r['a_method'], r['a_preset'])} ({r['a']})", seed_list(r["seeds"]),
                     f"{_display(r['b_method'], r['b_preset'])} ({r['b']})", str(r["tasks"]),
                     f"{r['a_successes']}/{r['a_episodes']}", f"{r['b_successes']}/{r['tasks']}",
                     str(r["tasks_a_ahead"]), str(r["tasks_b_ahead"]), f"{r['difference']:+.3f}",
