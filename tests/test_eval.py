@@ -161,6 +161,21 @@ def test_report_table4_keeps_each_presets_ablations_apart():
                       "| GVP-WM tuned | 0.80 (n=20; 0.62 on n=50) |  |  |"]
 
 
+def test_report_table1_gives_the_rate_over_seeds_beside_the_untagged_run():
+    from gvpwm_ros.eval.report import render_report
+
+    rows = [{"env": "pusht", "horizon": 25, "method": "gvpwm", "source": "oracle", "preset": "tuned", "episodes": 50,
+             "success": 0.92, "plan_s_mean": 3.6, "position_error_median": 5.0}]
+    pooled = {"env": "pusht", "horizon": 25, "method": "gvpwm", "source": "oracle", "preset": "tuned", "tag": "",
+              "seeds": [0, 1, 2], "success": 0.8812}
+    others = [{**pooled, "tag": "eager", "success": 0.5},  # another family
+              {**pooled, "seeds": [1, 2], "success": 0.1},  # without the untagged run
+              {**pooled, "overrides": {"lambda_v": 1.0}, "success": 0.2}]
+    table1 = render_report(rows, pooled=[*others, pooled]).split("## Table 1")[1]
+    assert "| GVP-WM tuned (oracle) | 0.92 (0.88 over 3 seeds) |" in table1
+    assert "| GVP-WM tuned (oracle) | 0.92 |" in render_report(rows, pooled=others).split("## Table 1")[1]
+
+
 def test_a_missing_checkpoint_fails_before_the_run_leaves_a_spec(tmp_path):
     spec = EvalSpec(env="pusht", horizon=25, method="mpc_cem", source="none", n=1,
                     world_model=str(tmp_path / "absent.pt"))

@@ -100,15 +100,25 @@ def _table(header: list[str], body: list[list[str]]) -> str:
     return "\n".join(lines)
 
 
-def render_report(rows: list[dict], runs_dir: str = "results/eval/runs") -> str:
-    """The report's markdown; `runs_dir` is where its rows were read (an archive's report says so)."""
+def _with_seeds(cell: str, pooled: list[dict], **match) -> str:
+    """A Table 1 cell with the untagged run's seed family pooled (compare.pool_seeds' row with seed 0 in it), so
+    that a lucky or unlucky seed 0 is read beside the rate: "0.92 (0.88 over 23 seeds)"."""
+    hits = [p for p in pooled if all(p.get(k) == v for k, v in match.items()) and p["tag"] == "" and 0 in p["seeds"]
+            and not any(p.get(k) for k in ("severity", "ablation", "overrides"))]
+    return f"{cell} ({hits[0]['success']:.2f} over {len(hits[0]['seeds'])} seeds)" if cell and hits else cell
+
+
+def render_report(rows: list[dict], runs_dir: str = "results/eval/runs", pooled: list[dict] | None = None) -> str:
+    """The report's markdown; `runs_dir` is where its rows were read (an archive's report says so); `pooled`
+    (compare.pool_seeds' rows) adds the rate over planner seeds to Table 1's cells that have them."""
     cols = [f"{'Push-T' if e == 'pusht' else 'Wall'} T={t}" for e, t in SETTINGS]
     out = ["# Evaluation report", "",
            "Success on the fixed task sets (50 tasks per setting unless n= says otherwise), same world model for every "
            "world-model planner outside the tagged variants (the code-versions table names each run's checkpoint). "
            f"Made by `gvpwm eval report` from {runs_dir}/*.jsonl. In Tables 3 and 4, where "
            f"shorter runs used a set's first {FIRST} tasks, a cell \"a (n={FIRST}; b on n=50)\" gives a longer run's "
-           f"success a on those {FIRST} tasks and b on all of its own.", "",
+           f"success a on those {FIRST} tasks and b on all of its own. In Table 1, \"a (b over k seeds)\" is the "
+           "untagged run's success a and the rate b pooled over it and its k - 1 seedK runs.", "",
            "## Table 1: success rate", ""]
     body = []
     for method in ("mpc_cem", "mpc_gd"):
@@ -116,7 +126,9 @@ def render_report(rows: list[dict], runs_dir: str = "results/eval/runs") -> str:
                                               for e, t in SETTINGS])
     for method, preset in (("unipi", "paper"), ("gvpwm", "paper"), ("gvpwm", "tuned")):
         for source in ("oracle", "mb10", "teleport", "bilocation", "morph", "rigid_violation"):
-            cells = [_cell(rows, env=e, horizon=t, method=method, source=source, preset=preset) for e, t in SETTINGS]
+            cells = [_with_seeds(_cell(rows, env=e, horizon=t, method=method, source=source, preset=preset),
+                                 pooled or [], env=e, horizon=t, method=method, source=source, preset=preset)
+                     for e, t in SETTINGS]
             if any(cells):
                 body.append([f"{_display(method, preset)} ({source})"] + cells)
     out += [_table(["Method"] + cols, body), "", "## Table 2: planning time per episode (s, these 2 CPU cores)", ""]
@@ -359,6 +371,6 @@ def write_report(out_dir: Path = RESULTS_DIR) -> tuple[Path, Path]:
     uncertainty = render_comparisons(compared["seeds_pooled"], compared["paired_baselines"],
                                      compared["paired_world_models"], compared["seeds_against_baselines"])
     plots = "\n".join(f"![{p.stem}]({p.name})" for p in figures)
-    text = render_report(rows, shown) + "\n" + uncertainty + "\n## Plots\n\n" + plots + "\n"
+    text = render_report(rows, shown, compared["seeds_pooled"]) + "\n" + uncertainty + "\n## Plots\n\n" + plots + "\n"
     report.write_text(text)
     return summary, report
