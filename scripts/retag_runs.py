@@ -50,8 +50,9 @@ def new_spec(spec: dict, field: str, old, new, old_tag: str, new_tag: str) -> di
 
 
 def plan(runs: Path, preset: str, field: str, old, new, old_tag: str, new_tag: str,
-         recorded: str) -> list[tuple[str, dict]]:
-    """[(run name, its new spec)], checked: records agree with the spec, no two runs end at one name."""
+         recorded: str) -> list[tuple[str, dict, str]]:
+    """[(run name, its new spec, its new name)], checked: records agree with the spec, no two runs end at one
+    name."""
     moves = []
     for spec_path in sorted(runs.glob("*.spec.json")):
         spec = json.loads(spec_path.read_text())
@@ -67,9 +68,9 @@ def plan(runs: Path, preset: str, field: str, old, new, old_tag: str, new_tag: s
         want = spec_new["overrides"].get(field, new)
         if seen != {want}:
             raise SystemExit(f"{name}: records say {recorded} = {sorted(map(str, seen))}, the run would say {want}")
-        moves.append((name, spec_new))
-    targets = [EvalSpec(**s).name for _, s in moves]
-    staying = {p.name[: -len(".spec.json")] for p in runs.glob("*.spec.json")} - {n for n, _ in moves}
+        moves.append((name, spec_new, EvalSpec(**spec_new).name))
+    targets = [t for _, _, t in moves]
+    staying = {p.name[: -len(".spec.json")] for p in runs.glob("*.spec.json")} - {n for n, _, _ in moves}
     taken = sorted({t for t in targets if targets.count(t) > 1 or t in staying})
     if taken:
         raise SystemExit(f"retagging would put two runs at {', '.join(taken)}")
@@ -91,21 +92,20 @@ def main() -> None:
     args = p.parse_args()
 
     moves = plan(args.runs, args.preset, args.field, args.old, args.new, args.old_tag, args.new_tag, args.recorded)
-    for name, spec in moves:
-        print(f"{name} -> {EvalSpec(**spec).name}  overrides {json.dumps(spec['overrides'])}")
+    for name, spec, new in moves:
+        print(f"{name} -> {new}  overrides {json.dumps(spec['overrides'])}")
     if args.dry_run:
         return
     # Read everything first, then remove the old names, then write: a chain of renames never overwrites a run.
     staged = []
-    for name, spec in moves:
+    for name, spec, new in moves:
         records = load_records(args.runs / f"{name}.jsonl")
-        new = EvalSpec(**spec).name
         for r in records:
             if new != name:
                 r["retagged_from"] = r.get("retagged_from") or name
             r.update(tag=spec["tag"], setting=new)
         staged.append((new, spec, records))
-    for name, _ in moves:
+    for name, _, _ in moves:
         for suffix in (".jsonl", ".spec.json"):
             (args.runs / f"{name}{suffix}").unlink()
     for new, spec, records in staged:

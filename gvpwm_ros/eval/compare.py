@@ -82,22 +82,15 @@ def pool_seeds(runs: list[Run]) -> list[dict]:
     """One row per configuration run with two or more planner seeds on the same tasks: the pooled success and its
     95 % Wilson interval (episodes of different seeds on one task are not independent, so the interval is a
     little narrower than the truth; it is still far more honest than one run's count)."""
-    groups: dict[tuple, dict[int, Run]] = {}
-    for run in sorted(runs, key=lambda r: r.name):
-        key = (*run.setting(with_seed=False), run.family, run.checkpoint, tuple(sorted(run.outcomes)))
-        groups.setdefault(key, {}).setdefault(run.seed, run)  # a seed run twice: the first by name counts
     rows = []
-    for key, by_seed in groups.items():
-        if len(by_seed) < 2:
-            continue
-        members = [by_seed[s] for s in sorted(by_seed)]
+    for members in seed_families(runs):
         first = members[0].spec
         k = sum(_successes(r) for r in members)
         n = sum(len(r.records) for r in members)
         lo, hi = wilson_interval(k, n)
         row = {"env": first["env"], "horizon": first["horizon"], "method": first["method"],
                "preset": _preset(members[0]), "source": first["source"], "tag": members[0].family,
-               "checkpoint": members[0].checkpoint, "seeds": sorted(by_seed),
+               "checkpoint": members[0].checkpoint, "seeds": [r.seed for r in members],
                "runs": [r.name for r in members], "per_seed": [_successes(r) for r in members],
                "tasks": len(members[0].records), "episodes": n, "successes": k, "success": round(k / n, 4),
                "ci95": [round(lo, 4), round(hi, 4)],
@@ -111,6 +104,16 @@ def pool_seeds(runs: list[Run]) -> list[dict]:
         rows.append(row)
     return sorted(rows, key=lambda r: (r["env"], r["horizon"], r["method"], r["source"], r["preset"], r["tag"],
                                        r["checkpoint"]))
+
+
+def seed_families(runs: list[Run]) -> list[list[Run]]:
+    """Runs of one configuration, tag family and checkpoint on the same tasks that differ only in the planner seed,
+    two or more, ordered by seed (one run per seed: a seed run twice counts by its first name)."""
+    groups: dict[tuple, dict[int, Run]] = {}
+    for run in sorted(runs, key=lambda r: r.name):
+        key = (*run.setting(with_seed=False), run.family, run.checkpoint, tuple(sorted(run.outcomes)))
+        groups.setdefault(key, {}).setdefault(run.seed, run)
+    return [[by_seed[k] for k in sorted(by_seed)] for by_seed in groups.values() if len(by_seed) >= 2]
 
 
 def _pair_row(kind: str, a: Run, b: Run) -> dict:
@@ -148,23 +151,18 @@ def paired_against_baselines(runs: list[Run]) -> list[dict]:
 
 
 def seeds_against_baselines(runs: list[Run]) -> list[dict]:
-    """The untagged GVP-WM run with its seeds (seed1, seed2, ...: pool_seeds' untagged family, same checkpoint)
-    against each baseline it is paired with: per task, the share of its seeds that solved it minus the baseline's
-    success, and stats.task_difference of those (mean, 95 % interval over tasks, sign-flip p). Ahead and behind
-    count the tasks where the share is above or below the baseline's."""
+    """The untagged GVP-WM run with its seeds (seed1, seed2, ...: its seed_families entry) against each baseline it
+    is paired with: per task, the share of its seeds that solved it minus the baseline's success, and
+    stats.task_difference of those (mean, 95 % interval over tasks, sign-flip p). Ahead and behind count the tasks
+    where the share is above or below the baseline's."""
     plain = _untagged(runs)
     rows = []
-    for a in (r for r in plain if r.spec["method"] == "gvpwm" and r.seed == 0):
-        by_seed: dict[int, Run] = {}
-        for r in sorted(runs, key=lambda r: r.name):
-            if (r.spec["method"], r.family, r.checkpoint) == ("gvpwm", "", a.checkpoint) \
-                    and r.setting(with_seed=False) == a.setting(with_seed=False):
-                by_seed.setdefault(r.seed, r)  # a seed run twice: the first by name counts, as in pool_seeds
-        seeds = [by_seed[k] for k in sorted(by_seed)]
-        if len(seeds) < 2:
+    for seeds in seed_families(runs):
+        a = seeds[0]
+        if a.spec["method"] != "gvpwm" or a.spec.get("tag") or a.spec.get("ablation"):  # an untagged run's family
             continue
         for b in (r for r in plain if r.spec["method"] in BASELINES and _baseline_of(a, r)):
-            tasks = sorted(set(b.outcomes).intersection(*(r.outcomes for r in seeds)))
+            tasks = sorted(set(b.outcomes) & set(a.outcomes))  # a family's runs share their tasks
             share = {t: sum(r.outcomes[t] for r in seeds) / len(seeds) for t in tasks}
             diffs = [share[t] - b.outcomes[t] for t in tasks]
             test = task_difference(diffs)

@@ -206,8 +206,9 @@ class GVPWMConfig:
     time. It needs a C++ compiler and
     compiles when the planner is built (25-40 s the first time, about 6 s from PyTorch's on-disk cache); where
     compiling fails, the planner logs why and keeps the eager gradient. Off in this dataclass (the eager solver
-    starts at once and runs anywhere), on in the tuned preset since session 29. The rounding differs (gradients agree to ~1e-5 relative), and the solve amplifies
-    rounding as it does any 1e-7 change of its input, so single episodes differ as they do between two CPUs.
+    starts at once and runs anywhere), on in the tuned preset since session 29. The rounding differs (gradients
+    agree to ~1e-5 relative), and the solve amplifies rounding as it does any 1e-7 change of its input, so single
+    episodes differ as they do between two CPUs.
     Over many episodes it also solves more: Push-T T=25, tuned preset, planner seeds 0 to 12, 580/650 compiled
     against 546/650 eager (paired p = 0.004). Both gradients are float32-accurate (within 1e-5 of a float64
     reference, bench/gradient_agreement.py), so why is not known; --set compile=false (eval) or planner_overrides
