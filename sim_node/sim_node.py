@@ -66,7 +66,7 @@ class SimNode(Node):
     # --- episodes ------------------------------------------------------------------------------------------
     def start_episode(self) -> None:
         p = self.p
-        task = pick_task(p.env, p.horizon, self.episodes_done, p.taskset_dir, p.task_index, p.seed)
+        task = pick_task(p.env, p.horizon, self.episodes_done, p.taskset_dir, p.task_index, p.seed, p.split)
         self.held_before += self.episode.held if self.episode is not None else 0
         self.episode = Episode(task, p.resolution)
         goal = task.goal_image(p.resolution)

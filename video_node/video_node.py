@@ -51,7 +51,7 @@ class VideoNode(Node):
         if p.source == "file":
             plan = load_video_plan(p.video_file, task.horizon, task.frameskip, p.resolution, task_id=task.task_id)
             return plan.frames, task.frameskip, plan.source  # aligned: a generated video's stride is fractional
-        library_task = find_task(task.task_id, task.env, task.horizon, p.taskset_dir)
+        library_task = find_task(task.task_id, task.env, task.horizon, p.taskset_dir, p.split)
         severity = None if p.severity < 0 else p.severity
         plan = make_video_plan(library_task, p.source, p.resolution, task.frameskip, severity, p.seed)
         if float(plan.frame_stride).is_integer():

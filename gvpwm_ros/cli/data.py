@@ -53,9 +53,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     t.add_argument("--env", choices=("pusht", "wall"), required=True)
     t.add_argument("--horizon", type=int, required=True, help="T, in model steps")
     t.add_argument("--n", type=int, default=50, help="number of tasks (default 50)")
-    t.add_argument("--split", choices=("test",), default="test", help="task sets come from the test split only")
     t.add_argument("--frameskip", type=int, default=5, help="env steps per model step (default 5)")
-    t.add_argument("--out", type=Path, default=None, help="folder (default: the shipped gvpwm_ros/tasksets)")
+    t.add_argument("--split", choices=("val", "test"), default="val",
+                   help="seed range: val (for every choice of preset, model or option) or test (for reporting)")
+    t.add_argument("--out", type=Path, default=None, help="folder (default: the shipped gvpwm_ros/tasksets/<split>)")
 
     i = sub.add_parser("info", help="print a dataset's or task set's summary")
     i.add_argument("path", type=Path, help="dataset folder or task-set .npz")
@@ -86,13 +87,13 @@ def main(args: argparse.Namespace) -> int:
         _print_summary(meta)
         return 0
     if args.action == "tasks":
-        from gvpwm_ros.data.tasks import TASKSET_DIR, make_taskset, save_taskset, taskset_path
+        from gvpwm_ros.data.tasks import make_taskset, save_taskset, taskset_path
 
         if args.n < 1 or args.horizon < 1:
             raise ValueError("--n and --horizon must be positive")
-        tasks = make_taskset(args.env, args.horizon, args.n, args.frameskip)
-        path = taskset_path(args.env, args.horizon, args.out or TASKSET_DIR)
-        meta = save_taskset(tasks, path)
+        tasks = make_taskset(args.env, args.horizon, args.n, args.frameskip, split=args.split)
+        path = taskset_path(args.env, args.horizon, args.out, args.split)
+        meta = save_taskset(tasks, path, args.split)
         print(f"wrote {path} ({path.stat().st_size / 1e3:.0f} kB)")
         print(json.dumps(meta["difficulty"], indent=1))
         return 0

@@ -21,8 +21,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    "bilocation, morph, rigid_violation) or none")
     r.add_argument("--severity", type=float, default=None, help="severity of a synthetic corruption")
     r.add_argument("--ablation", default=None, help="GVP-WM ablation (no_video_guidance, no_video_init, ...)")
-    r.add_argument("--preset", choices=("paper", "tuned"), default="paper",
-                   help="GVP-WM configuration: the paper's (default) or tuned for the shipped world models")
+    r.add_argument("--preset", choices=("tuned", "paper"), default="tuned",
+                   help="GVP-WM configuration: tuned for the shipped world models (default) or the paper's "
+                        "Appendix C values")
+    r.add_argument("--split", choices=("val", "test"), default="val",
+                   help="task sets: val (default; every choice of preset, model or option is made here) or test "
+                        "(for reporting only)")
     r.add_argument("--n", type=int, default=50, help="first n tasks of the set (default 50)")
     r.add_argument("--world-model", default=None, help="world-model checkpoint (default: shipped)")
     r.add_argument("--idm", default=None, help="inverse-dynamics checkpoint for unipi (default: shipped)")
@@ -111,7 +115,8 @@ def main(args: argparse.Namespace) -> int:
 
     spec = EvalSpec(env=args.env, horizon=args.horizon, method=args.method, source=args.source,
                     severity=args.severity, ablation=args.ablation, n=args.n, world_model=args.world_model,
-                    idm=args.idm, overrides=parse_overrides(args.set), tag=args.tag, preset=args.preset)
+                    idm=args.idm, overrides=parse_overrides(args.set), tag=args.tag, preset=args.preset,
+                    split=args.split)
     path = run_eval(spec, args.out, workers=args.workers)
     records = load_records(path)
     wins = sum(r["success"] for r in records)

@@ -20,6 +20,10 @@ from gvpwm_ros.envs import make, pusht_geometry as geo
 
 TASKSET_DIR = Path(__file__).resolve().parent.parent / "tasksets"
 TASK_SEED_BASE = SPLIT_SEED_BASE["test"] + 500_000
+TASK_SPLITS = {"val": TASK_SEED_BASE, "test": TASK_SEED_BASE + 200_000}
+"""Task set splits and the first seed of each (plus 1000 * T): every choice of preset, model or option is made on
+"val"; "test" is for reporting only. Both lie in the test split's seed range of data collection (never a training
+or validation episode) and are disjoint from each other."""
 SHIPPED = {"pusht": (25, 50, 80), "wall": (25, 50)}
 # Push-T segments must change the pose measurably (a task whose goal equals its start measures nothing).
 MIN_BLOCK_MOTION = (15.0, np.deg2rad(10.0))  # cog displacement (units) OR rotation (rad)
@@ -62,8 +66,16 @@ class Task:
         return env.render_at(resolution)
 
 
-def taskset_path(env: str, horizon: int, directory: Path = TASKSET_DIR) -> Path:
-    return Path(directory) / f"{env}_T{horizon}.npz"
+def check_split(split: str) -> None:
+    if split not in TASK_SPLITS:
+        raise ValueError(f"unknown task split {split!r}: expected one of {', '.join(TASK_SPLITS)}")
+
+
+def taskset_path(env: str, horizon: int, directory: Path | None = None, split: str = "val") -> Path:
+    """A task set's file: the shipped one of `split` (tasksets/<split>/<env>_T<horizon>.npz), or <env>_T<horizon>.npz
+    in a folder of one's own."""
+    check_split(split)
+    return (TASKSET_DIR / split if directory is None else Path(directory)) / f"{env}_T{horizon}.npz"
 
 
 def expert_segment(env_name: str, horizon: int, frameskip: int, seed: int) -> Task | None:
@@ -130,26 +142,28 @@ def difficulty(tasks: list[Task]) -> dict:
     return out
 
 
-def make_taskset(env: str, horizon: int, n: int = 50, frameskip: int = 5, progress: bool = True) -> list[Task]:
-    """The first n suitable expert segments from the task seed range of (env, horizon)."""
+def make_taskset(env: str, horizon: int, n: int = 50, frameskip: int = 5, progress: bool = True,
+                 split: str = "val") -> list[Task]:
+    """The first n suitable expert segments from the seed range of (split, env, horizon)."""
+    check_split(split)
     tasks: list[Task] = []
-    seed = TASK_SEED_BASE + 1000 * horizon
-    bar = tqdm(total=n, desc=f"tasks {env} T={horizon}", unit="task", disable=not progress)
+    first = seed = TASK_SPLITS[split] + 1000 * horizon
+    bar = tqdm(total=n, desc=f"tasks {split} {env} T={horizon}", unit="task", disable=not progress)
     while len(tasks) < n:
         task = expert_segment(env, horizon, frameskip, seed)
         seed += 1
         if task is not None:
             tasks.append(task)
             bar.update(1)
-        if seed > TASK_SEED_BASE + 1000 * horizon + 50 * n:
+        if seed > first + 50 * n:
             raise RuntimeError(f"too few suitable segments for {env} T={horizon}")
     bar.close()
     return tasks
 
 
-def save_taskset(tasks: list[Task], path: Path) -> dict:
+def save_taskset(tasks: list[Task], path: Path, split: str = "val") -> dict:
     meta = {"format": "gvpwm-taskset", "version": 1, "env": tasks[0].env, "horizon": tasks[0].horizon,
-            "frameskip": tasks[0].frameskip, "n": len(tasks), "split": "test", "difficulty": difficulty(tasks)}
+            "frameskip": tasks[0].frameskip, "n": len(tasks), "split": split, "difficulty": difficulty(tasks)}
     path.parent.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(
         path, meta=np.array(json.dumps(meta)), task_id=np.array([t.task_id for t in tasks]),
@@ -160,12 +174,14 @@ def save_taskset(tasks: list[Task], path: Path) -> dict:
     return meta
 
 
-def load_taskset(env: str, horizon: int, directory: Path | None = None, verify: int = 1) -> tuple[list[Task], dict]:
-    """Load a task set (shipped ones by default); replay the first `verify` tasks to check this machine's physics."""
-    path = taskset_path(env, horizon, directory or TASKSET_DIR)
+def load_taskset(env: str, horizon: int, directory: Path | None = None, verify: int = 1,
+                 split: str = "val") -> tuple[list[Task], dict]:
+    """Load a task set (the shipped one of `split` unless `directory` is given); replay the first `verify` tasks to
+    check this machine's physics."""
+    path = taskset_path(env, horizon, directory, split)
     if not path.exists():
         raise FileNotFoundError(f"task set {path} not found: make it with `gvpwm data tasks --env {env} "
-                                f"--horizon {horizon}` (shipped: {SHIPPED})")
+                                f"--horizon {horizon} --split {split}` (shipped: {SHIPPED} for {list(TASK_SPLITS)})")
     with np.load(path) as z:
         meta = json.loads(str(z["meta"]))
         tasks = [Task(str(z["task_id"][i]), meta["env"], meta["horizon"], meta["frameskip"], int(z["seed"][i]),

@@ -36,8 +36,11 @@ class EvalSpec:
     """Corruption severity for the synthetic sources."""
     ablation: str | None = None
     """An Appendix B ablation of GVP-WM (planning.config.ABLATIONS)."""
-    preset: str = "paper"
-    """The GVP-WM configuration: "paper" (Appendix C) or "tuned" (planning.config.tuned_config)."""
+    preset: str = "tuned"
+    """The GVP-WM configuration: "tuned" (planning.config.tuned_config) or "paper" (Appendix C). The baselines have
+    one configuration each; their records say "paper"."""
+    split: str = "val"
+    """Task set split: "val" for every choice of preset, model or option, "test" for reporting only."""
     n: int = 50
     """Tasks of the set to run (the first n)."""
     world_model: str | None = None
@@ -65,13 +68,16 @@ class EvalSpec:
 
         if self.preset not in PRESETS:
             raise ValueError(f"unknown preset {self.preset!r}: expected one of {', '.join(PRESETS)}")
-        if self.preset != "paper" and self.method != "gvpwm":
-            raise ValueError(f"presets apply to gvpwm only, not {self.method}")
+        if self.method != "gvpwm":
+            self.preset = "paper"  # the baselines' one configuration
+        from gvpwm_ros.data.tasks import check_split
+
+        check_split(self.split)
 
     @property
     def name(self) -> str:
         parts = [self.env, f"T{self.horizon}", self.method, self.source]
-        if self.preset != "paper":
+        if self.method == "gvpwm" and self.preset != "tuned":
             parts.append(self.preset)
         if self.severity is not None:
             parts.append(f"s{self.severity:g}")
@@ -99,7 +105,7 @@ def _init_worker(spec_dict: dict) -> None:
     from gvpwm_ros.planning.factory import make_planner
 
     spec = EvalSpec(**spec_dict)
-    tasks, _ = load_taskset(spec.env, spec.horizon, verify=0)
+    tasks, _ = load_taskset(spec.env, spec.horizon, verify=0, split=spec.split)
     _WORKER["spec"] = spec
     _WORKER["tasks"] = {t.task_id: t for t in tasks}
     _WORKER["planner"] = make_planner(spec.method, spec.env, spec.horizon, world_model=spec.world_model,
@@ -117,7 +123,8 @@ def _run_one(task_id: str) -> dict:
                          severity=spec.severity, method=spec.label)
     # The host's steal can come and go within a run: the share over this episode says how its plan_s was slowed.
     machine = {**_WORKER["machine"], "episode_steal": steal_share(before, cpu_jiffies())}
-    record.update(setting=spec.name, ablation=spec.ablation, tag=spec.tag, preset=spec.preset, machine=machine)
+    record.update(setting=spec.name, ablation=spec.ablation, tag=spec.tag, preset=spec.preset, split=spec.split,
+                  machine=machine)
     planner = _WORKER["planner"]
     if getattr(getattr(planner, "config", None), "compile", False):  # compiled, or fallen back to eager?
         record.update(compiled=planner.compiled is not None, compile_s=planner.compile_s)
@@ -158,13 +165,13 @@ def model_version(spec: EvalSpec) -> dict:
 
 
 def run_eval(spec: EvalSpec, out_dir: Path = RESULTS_DIR, workers: int = 2, progress: bool = True) -> Path:
-    """Run (or resume) a setting; returns its JSONL path."""
+    """Run (or resume) a setting; returns its JSONL path, OUT_DIR/<split>/runs/<name>.jsonl."""
     from gvpwm_ros.data.tasks import load_taskset
 
-    tasks, _ = load_taskset(spec.env, spec.horizon, verify=1)
+    tasks, _ = load_taskset(spec.env, spec.horizon, verify=1, split=spec.split)
     if not 1 <= spec.n <= len(tasks):
         raise ValueError(f"n must be in [1, {len(tasks)}], got {spec.n}")
-    path = Path(out_dir) / "runs" / f"{spec.name}.jsonl"
+    path = Path(out_dir) / spec.split / "runs" / f"{spec.name}.jsonl"
     path.parent.mkdir(parents=True, exist_ok=True)
     done = set()
     if path.exists():

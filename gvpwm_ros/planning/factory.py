@@ -25,19 +25,21 @@ def default_checkpoint(env: str, kind: str = "wm") -> Path:
 
 
 def make_planner(method: str, env: str, horizon: int, world_model=None, idm: str | Path | None = None,
-                 ablation: str | None = None, overrides: dict | None = None, preset: str = "paper") -> Planner:
+                 ablation: str | None = None, overrides: dict | None = None, preset: str = "tuned") -> Planner:
     """A planner for (env, horizon).
 
     method: gvpwm | mpc_cem | mpc_gd | unipi. world_model: a loaded model or a checkpoint path (default: shipped).
-    ablation: a key of planning.config.ABLATIONS (gvpwm only). preset (gvpwm only): the configuration the ablation
-    and overrides start from, "paper" (Appendix C) or "tuned" (planning.config.tuned_config). overrides: config
-    fields to change, by name; an unknown name is an error (nothing is silently ignored)."""
+    ablation: a key of planning.config.ABLATIONS (gvpwm only). preset: GVP-WM's configuration the ablation and
+    overrides start from, "tuned" (planning.config.tuned_config, for the shipped world models) or "paper"
+    (Appendix C); the baselines have one configuration each and ignore it. overrides: config fields to change, by
+    name; an unknown name is an error (nothing is silently ignored)."""
     if method not in METHODS:
         raise ValueError(f"unknown planner method {method!r}: expected one of {', '.join(METHODS)}")
     if ablation is not None and method != "gvpwm":
         raise ValueError(f"ablations apply to gvpwm only, not {method}")
-    if preset != "paper" and method != "gvpwm":
-        raise ValueError(f"presets apply to gvpwm only, not {method}")
+    from gvpwm_ros.planning.config import check_preset
+
+    check_preset(preset)
     if method == "unipi":
         from gvpwm_ros.planning.unipi import UniPiPlanner
 

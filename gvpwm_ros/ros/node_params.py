@@ -14,6 +14,7 @@ SIM_NODE = (
     Param("resolution", 64, "side of the square rgb8 observation and goal images, pixels"),
     Param("horizon", 25, "T, model steps per episode; selects the task set <env>_T<horizon>"),
     Param("taskset_dir", "", "folder of task set files <env>_T<horizon>.npz; empty: the shipped sets"),
+    Param("split", "val", "shipped task set split: val (for trying things) or test (for reporting)"),
     Param("task_index", 0, "index of the first task in the task set (the next episodes take the following ones)"),
     Param("seed", -1, "-1: tasks from the task set; >= 0: a task made from this seed (expert segment), "
           "the next episodes from seed + 1, ..."),
@@ -42,14 +43,16 @@ VIDEO_NODE = (
           "the task from start to goal"),
     Param("resolution", 64, "side of the published frames, pixels (the observation size)"),
     Param("taskset_dir", "", "folder of task set files to find tasks in; empty: the shipped sets"),
+    Param("split", "val", "shipped task set split to find tasks in (val or test); a task in neither is re-made "
+          "from the seed in its id"),
 )
 
 PLANNER_NODE = (
     Param("method", "gvpwm", "planner: gvpwm, mpc_cem, mpc_gd or unipi"),
     Param("world_model", "", "world-model checkpoint (.pt); empty: the shipped gvpwm_ros/checkpoints/<env>_wm.pt"),
     Param("idm", "", "inverse-dynamics checkpoint for unipi; empty: the shipped <env>_idm.pt"),
-    Param("preset", "paper", "GVP-WM configuration the ablation and overrides start from: paper (Appendix C) or "
-          "tuned (gvpwm_ros.planning.config.tuned_config, for the shipped world models)"),
+    Param("preset", "tuned", "GVP-WM configuration the ablation and overrides start from: tuned "
+          "(gvpwm_ros.planning.config.tuned_config, for the shipped world models) or paper (Appendix C)"),
     Param("ablation", "", "GVP-WM ablation (a key of gvpwm_ros.planning.config.ABLATIONS); empty: none"),
     Param("planner_overrides", "{}", "planner config fields to change, as a JSON object, e.g. "
           "{\"I_alm\": 10, \"C\": 100}; unknown names are an error"),

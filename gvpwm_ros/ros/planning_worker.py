@@ -115,7 +115,7 @@ class Job:
     received_s: float = field(default_factory=time.perf_counter)
 
 
-def method_uses_video(method: str, ablation: str = "", overrides: dict | None = None, preset: str = "paper") -> bool:
+def method_uses_video(method: str, ablation: str = "", overrides: dict | None = None, preset: str = "tuned") -> bool:
     """Whether a planner configuration needs the video plan (gvpwm unless its video guidance is ablated; unipi).
     An unknown preset is a ValueError here, when the node starts, not at its first task."""
     from gvpwm_ros.planning.config import check_preset

@@ -17,8 +17,8 @@ _ID = re.compile(r"^(?P<env>[a-z]+)_T(?P<horizon>\d+)_(?P<seed>\d+)$")
 
 
 @lru_cache(maxsize=8)
-def _taskset(env: str, horizon: int, taskset_dir: str) -> tuple[Task, ...]:
-    tasks, _ = load_taskset(env, horizon, Path(taskset_dir) if taskset_dir else None)
+def _taskset(env: str, horizon: int, taskset_dir: str, split: str = "val") -> tuple[Task, ...]:
+    tasks, _ = load_taskset(env, horizon, Path(taskset_dir) if taskset_dir else None, split=split)
     return tuple(tasks)
 
 
@@ -34,7 +34,7 @@ def task_from_seed(env: str, horizon: int, seed: int, frameskip: int = 5) -> Tas
 
 
 def pick_task(env: str, horizon: int, episode: int, taskset_dir: str = "", task_index: int = 0,
-              seed: int = -1) -> Task:
+              seed: int = -1, split: str = "val") -> Task:
     """Episode ``episode`` (0-based): task ``task_index + episode`` of the set, or made from ``seed + episode``
     (the next suitable seed when one is unsuitable)."""
     if seed >= 0:
@@ -45,17 +45,17 @@ def pick_task(env: str, horizon: int, episode: int, taskset_dir: str = "", task_
             except ValueError:
                 continue
         raise ValueError(f"no suitable {env} T={horizon} task in seeds {s}..{s + 49}")
-    tasks = _taskset(env, horizon, taskset_dir)
+    tasks = _taskset(env, horizon, taskset_dir, split)
     index = task_index + episode
     if not 0 <= index < len(tasks):
         raise ValueError(f"task index {index} is outside the task set {env}_T{horizon} ({len(tasks)} tasks)")
     return tasks[index]
 
 
-def find_task(task_id: str, env: str, horizon: int, taskset_dir: str = "") -> Task:
+def find_task(task_id: str, env: str, horizon: int, taskset_dir: str = "", split: str = "val") -> Task:
     """The library Task of a Task message: looked up in the task set, else re-made from the seed in its id."""
     try:
-        for task in _taskset(env, horizon, taskset_dir):
+        for task in _taskset(env, horizon, taskset_dir, split):
             if task.task_id == task_id:
                 return task
     except FileNotFoundError:
