@@ -124,8 +124,7 @@ def test_execute_k_steps_per_solve(planner_cls, cfg):
                                                (CEMConfig, "init_std", 0.0), (CEMConfig, "horizon", 0),
                                                (GDConfig, "steps", 0), (GDConfig, "lr", -1.0),
                                                (GDConfig, "optimizer", "lbfgs"), (GDConfig, "K", 0),
-                                               (CEMConfig, "action_limit", 0.0), (GDConfig, "action_limit", -1.0),
-                                               (CEMConfig, "precision", "half")])
+                                               (CEMConfig, "action_limit", 0.0), (GDConfig, "action_limit", -1.0)])
 def test_bad_config_values_raise_naming_the_field(cls, field, value):
     with pytest.raises(ValueError, match=field):
         cls(**{field: value})

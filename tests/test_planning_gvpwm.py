@@ -13,7 +13,7 @@ from gvpwm_ros.planning import (ABLATIONS, GVPWMConfig, GVPWMPlanner, History, P
                                 augmented_lagrangian_terms, dual_update, paper_config, with_ablation)
 from gvpwm_ros.planning.common import Adam, encode_history, rollout, squash
 from gvpwm_ros.planning import gvpwm as gvpwm_module
-from gvpwm_ros.planning.gvpwm import Subproblem, lagrangian_gradient, video_target
+from gvpwm_ros.planning.gvpwm import LagrangianGradient, Subproblem, video_target
 from gvpwm_ros.world_model.config import WorldModelConfig
 from gvpwm_ros.world_model.model import WorldModel
 from toy_models import HistoryMLPModel, ToySim, ToyWorldModel, frame, frames, pointmass, visual
@@ -78,75 +78,6 @@ def test_mse_alignment_and_switched_off_video_loss():
     assert float(off["cost_video"]) == 0.0
 
 
-def test_robust_video_loss_is_the_mse_near_the_video_and_saturates_far_from_it():
-    model, sub, Z, actions, lam = tiny_problem()  # Z[0, :2] = [1, 1] against the video's [3, 0]: errors 4 and 1
-    sub = dataclasses.replace(sub, video_target=video_target(torch.tensor([[3.0, 0.0]]), "mse"))
-    s = 0.5
-    terms = augmented_lagrangian_terms(model, GVPWMConfig(alignment="mse", robust_scale=s), sub, Z, actions, lam, 4.0)
-    assert float(terms["L_vid"]) == pytest.approx((s * np.log(1 + 4 / s) + s * np.log(1 + 1 / s)) / 2)
-    near = dataclasses.replace(sub, video_target=torch.tensor([[1.001, 0.999]]))
-    plain, robust = (float(augmented_lagrangian_terms(model, GVPWMConfig(alignment="mse", robust_scale=r), near, Z,
-                                                      actions, lam, 4.0)["L_vid"]) for r in (None, s))
-    assert robust == pytest.approx(plain, rel=1e-5)
-
-
-def test_robust_video_loss_lets_the_plan_ignore_an_unreachable_frame():
-    """A straight video with one frame drawn off the feasible path (reaching it and coming back needs actions twice
-    the bounds, as with a teleport or an agent drawn through the block): the plain MSE bends the neighbouring frames
-    toward it, the robust loss keeps them on the video. (A frame many steps out of reach, drawn where Z starts,
-    instead saturates the tanh actions toward it in the first low-penalty iterations: no loss undoes that.)"""
-    model = pointmass()
-    T, goal = 4, np.array([1.0, 1.0])
-    path = [goal * i / T for i in range(T + 1)]
-    shown = list(path)
-    shown[2] = np.array([1.5, -1.0])  # 2.5 and 3.5 largest steps from frames 1 and 3
-    problem = PlanningProblem(frame(visual(goal)), T, frames([visual(p) for p in shown]))
-    cfg = dataclasses.replace(FAST, alignment="mse", lambda_v=10.0, lambda_g=0.1, lambda_r=0.005, refine=False)
-    sim = ToySim(model, [0, 0, 3])
-    off = {}
-    for scale in (None, 0.05):
-        planner = GVPWMPlanner(model, dataclasses.replace(cfg, robust_scale=scale))
-        planner.reset(problem)
-        planner.plan(sim.history(), 0)
-        with torch.no_grad():
-            z_hist, a_hist = encode_history(model, sim.history(), "cpu", torch.float32)
-            plan = rollout(model, z_hist, a_hist, planner.solution["actions"][None])[0, :, :2].numpy()
-        off[scale] = max(np.abs(plan[0] - path[1]).max(), np.abs(plan[2] - path[3]).max())
-    assert off[0.05] < 0.15 and off[None] > 0.4, off  # measured: 0.07 and 0.58
-
-
-def test_costs_compare_the_proprio_position_when_the_targets_carry_it():
-    model, sub, Z, actions, lam = tiny_problem()  # latent [x, y | p]; Z[-1] = [2, 1, .5], Z[0] = [1, 1, 0]
-    sub = dataclasses.replace(sub, video_target=torch.tensor([[3.0, 0.0, 2.0]]), z_goal=torch.tensor([2.0, 3.0, 1.5]))
-    terms = augmented_lagrangian_terms(model, GVPWMConfig(alignment="mse"), sub, Z, actions, lam, rho=4.0)
-    assert float(terms["L_goal"]) == pytest.approx((0.0**2 + 2.0**2 + 1.0**2) / 3)
-    assert float(terms["L_vid"]) == pytest.approx(((1 - 3) ** 2 + (1 - 0) ** 2 + (0 - 2) ** 2) / 3)
-
-
-class ReadoutToy(ToyWorldModel):
-    """A toy with a proprio readout: the proprio position is read from the visual latent as 0.5 * x - y."""
-
-    readout_dim = 1
-
-    def proprio_position(self, z_visual: torch.Tensor) -> torch.Tensor:
-        return 0.5 * z_visual[..., :1] - z_visual[..., 1:2]
-
-
-def test_align_proprio_reads_the_position_from_the_goal_and_video_frames():
-    model = ReadoutToy(torch.tensor([[1.0, 0.0], [0.0, 1.0], [0.5, -1.0]]), visual_dim=2)
-    video = frames([[0.0, 0.0], [0.5, 0.2], [1.0, 0.4]])
-    planner = GVPWMPlanner(model, dataclasses.replace(FAST, alignment="mse", align_proprio=True))
-    planner.reset(PlanningProblem(goal_image=frame([1.0, 0.4]), horizon=2, video_plan=video))
-    assert planner.W == 3
-    torch.testing.assert_close(planner.z_goal, torch.tensor([1.0, 0.4, 0.1]), atol=1e-3, rtol=0)
-    torch.testing.assert_close(planner.z_vid[:, 2], torch.tensor([0.0, 0.05, 0.1]), atol=1e-3, rtol=0)
-    result = planner.plan(History(frame([0.0, 0.0])[None], np.zeros((1, 1)), np.zeros((0, 1, 2))), 0)
-    assert np.isfinite(result.actions).all()
-    with pytest.raises(ValueError, match="proprio readout"):  # a model without one
-        GVPWMPlanner(ToyWorldModel(torch.eye(3, 2), visual_dim=2), GVPWMConfig(align_proprio=True)).reset(
-            PlanningProblem(goal_image=frame([1.0, 0.4]), horizon=2, video_plan=video))
-
-
 def test_cosine_alignment_is_invariant_to_the_video_latents_scale():
     model, sub, Z, actions, lam = tiny_problem()
     z_vid = torch.tensor([[3.0, 0.5]])
@@ -187,19 +118,18 @@ def small_world_model() -> WorldModel:
 
 
 @pytest.mark.parametrize("cfg", [GVPWMConfig(), GVPWMConfig(alignment="mse"), GVPWMConfig(video_loss=False),
-                                 GVPWMConfig(alignment="mse", robust_scale=0.3),
                                  GVPWMConfig(lambda_v=3.0, lambda_g=0.5, lambda_r=0.2)])
 @pytest.mark.parametrize("n", [1, 2, 4])
-@pytest.mark.parametrize("W", [3, 4])  # the costs compare the visual part (3), or visual + proprio position (4)
 @pytest.mark.parametrize("model", ["mlp_H2", "mlp_H3", "mlp_H4", "world_model"])
-def test_closed_form_gradient_matches_autograd(cfg, n, W, model):
-    """The solver's hot path (lagrangian_gradient) is the gradient of the reference augmented_lagrangian_terms, for
-    models of history H = 2, 3, 4 (the unfolded windows overlap differently) and for the project's WorldModel."""
+def test_eager_gradient_matches_autograd(cfg, n, model):
+    """The solver's eager gradient (torch.func.grad of the reference) is autograd's gradient of the reference
+    augmented_lagrangian_terms, for models of history H = 2, 3, 4 (the unfolded windows overlap differently) and for
+    the project's WorldModel."""
     if model == "world_model":
         model = small_world_model()
     else:
         model = HistoryMLPModel(latent_dim=6, visual_dim=4, history=int(model[-1]))
-    H, D, A = model.history, model.latent_dim, model.action_dim
+    H, D, A, W = model.history, model.latent_dim, model.action_dim, model.visual_dim
     g = torch.Generator().manual_seed(n)
     z_vid = torch.randn(n - 1, W, generator=g) * 2
     sub = Subproblem(torch.randn(H, D, generator=g), torch.randn(H - 1, A, generator=g),
@@ -213,15 +143,15 @@ def test_closed_form_gradient_matches_autograd(cfg, n, W, model):
 
     L = augmented_lagrangian_terms(model, cfg, sub, *variables(), lam, rho)["lagrangian"]
     expected = torch.autograd.grad(L, x)[0]
-    got = lagrangian_gradient(model, cfg, sub, *variables(), lam, rho, x)
+    got = LagrangianGradient(model, cfg, lambda u: squash(u, low, high))(sub, x, lam, rho)
     torch.testing.assert_close(got, expected, rtol=1e-5, atol=1e-5)
 
 
 @pytest.mark.parametrize("cfg", [GVPWMConfig(compile=True),
-                                 GVPWMConfig(compile=True, alignment="mse", robust_scale=0.3, action_param="clip",
-                                             lambda_v=3.0, lambda_g=0.5, lambda_r=0.2)])
-def test_compiled_gradient_matches_the_eager_one(cfg):
-    """config.compile: torch.compile of the reference L_rho's gradient equals the eager hot path at every horizon
+                                 GVPWMConfig(compile=True, alignment="mse", action_param="clip", lambda_v=3.0,
+                                             lambda_g=0.5, lambda_r=0.2)])
+def test_compiled_gradient_matches_the_reference(cfg):
+    """config.compile: torch.compile of the reference L_rho's gradient equals autograd's at every horizon
     (n >= 3 through one program with n symbolic, n = 2 and 1 through their own), with no compile inside a solve."""
     model = small_world_model()
     planner = GVPWMPlanner(model, cfg)
@@ -234,7 +164,8 @@ def test_compiled_gradient_matches_the_eager_one(cfg):
         x = torch.randn(n * (D + A), generator=g).requires_grad_(True)
         lam, rho = torch.randn(n, D, generator=g), 7.0
         Z, actions = x[: n * D].view(n, D), planner.actions_of(x[n * D :].view(n, A))
-        expected = lagrangian_gradient(model, cfg, sub, Z, actions, lam, rho, x)
+        L = augmented_lagrangian_terms(model, cfg, sub, Z, actions, lam, rho)["lagrangian"]
+        expected = torch.autograd.grad(L, x)[0]
         with torch._dynamo.config.patch(error_on_recompile=True):  # warmup() compiled every program a solve needs
             got = planner.compiled(sub, x, lam, rho)
         torch.testing.assert_close(got, expected, rtol=1e-5, atol=1e-5)
@@ -252,10 +183,10 @@ def test_compiled_planner_solves_the_toy_as_the_eager_one_does():
 
 
 def test_a_failed_compile_falls_back_to_the_eager_gradient(monkeypatch, caplog):
-    def no_compiler(self, compared):
+    def no_compiler(self):
         raise RuntimeError("InvalidCxxCompiler: No working C++ compiler found")
 
-    monkeypatch.setattr(gvpwm_module.CompiledGradient, "warmup", no_compiler)
+    monkeypatch.setattr(gvpwm_module.LagrangianGradient, "warmup", no_compiler)
     model = pointmass()
     with caplog.at_level("WARNING"):
         planner = GVPWMPlanner(model, dataclasses.replace(FAST, compile=True))
@@ -430,37 +361,10 @@ def test_refinement_keeps_a_star_as_candidate_zero():
     assert all(i["refine_index"] == 0 and i["refine_cost"] == i["refine_cost_astar"] for i in infos)
 
 
-@pytest.mark.parametrize("alignment", ["cosine", "mse"])
-def test_total_cost_refinement_ranks_rollouts_by_the_whole_cost(alignment):
-    model, sub, _, actions, _ = tiny_problem()
-    cfg = GVPWMConfig(alignment=alignment, refine_cost="total", C=32, lambda_v=30.0, lambda_g=1.0)
-    planner = GVPWMPlanner(model, cfg)
-    planner.W, planner.generator = 2, torch.Generator().manual_seed(0)
-    planner.low, planner.high = model.action_low, model.action_high
-    chosen, info = planner._refine(sub, None, actions)  # Z* is only read with a short refine_horizon
-    # The same candidates again (same seed), each scored by C~ of its own rollout (dynamics exact: c = 0).
-    planner.generator = torch.Generator().manual_seed(0)
-    noise = torch.randn((cfg.C - 1, *actions.shape), generator=planner.generator)
-    candidates = torch.cat([actions[None], (actions + cfg.sigma2 ** 0.5 * noise).clamp(model.action_low, model.action_high)])
-    totals = []
-    for a in candidates:
-        Z = rollout(model, sub.z_hist, sub.a_hist, a[None])[0]
-        terms = augmented_lagrangian_terms(model, cfg, sub, Z, a, torch.zeros_like(Z), 1.0)
-        totals.append(float(terms["cost_total"].detach()))
-    best = int(np.argmin(totals))
-    assert info["refine_index"] == best and info["refine_cost"] == pytest.approx(totals[best], rel=1e-5)
-    assert info["refine_cost_astar"] == pytest.approx(totals[0], rel=1e-5)
-    torch.testing.assert_close(chosen, candidates[best])
-    # Ranked by the terminal goal cost alone (the paper), the pick differs on this problem.
-    planner.config = dataclasses.replace(cfg, refine_cost="goal")
-    planner.generator = torch.Generator().manual_seed(0)
-    assert planner._refine(sub, None, actions)[1]["refine_index"] != best
-
-
 def test_short_refine_horizon_tracks_the_solved_plan_and_keeps_the_tail():
     model, sub, Z, actions, _ = tiny_problem()  # n = 2 decision steps
     planner = GVPWMPlanner(model, GVPWMConfig(C=32, refine_horizon=1))
-    planner.W, planner.generator = 2, torch.Generator().manual_seed(0)
+    planner.generator = torch.Generator().manual_seed(0)
     planner.low, planner.high = model.action_low, model.action_high
     chosen, info = planner._refine(sub, Z, actions)
     assert info["refine_horizon"] == 1
@@ -478,253 +382,8 @@ def test_short_refine_horizon_tracks_the_solved_plan_and_keeps_the_tail():
     planner.config = GVPWMConfig(C=32, refine_horizon=5)
     planner.generator = torch.Generator().manual_seed(0)
     full = GVPWMPlanner(model, GVPWMConfig(C=32))
-    full.W, full.generator, full.low, full.high = 2, torch.Generator().manual_seed(0), planner.low, planner.high
+    full.generator, full.low, full.high = torch.Generator().manual_seed(0), planner.low, planner.high
     torch.testing.assert_close(planner._refine(sub, Z, actions)[0], full._refine(sub, Z, actions)[0])
-
-
-def test_carried_refinement_candidate_is_ranked_last_and_wins_only_on_cost():
-    model, sub, Z, actions, _ = tiny_problem()  # n = 2, z_t = [1, 0], goal [2, 3]: no bounded plan reaches it
-    planner = GVPWMPlanner(model, GVPWMConfig(C=4, refine_carry="candidate"))
-    planner.W, planner.low, planner.high = 2, model.action_low, model.action_high
-    planner.generator = torch.Generator().manual_seed(0)
-    plain, plain_info = planner._refine(sub, Z, actions)
-    # The same draws again (the carried candidate is appended, so the C - 1 noise draws are unchanged).
-    noise = torch.randn((3, *actions.shape), generator=torch.Generator().manual_seed(0))
-    heads = torch.cat([actions[None], (actions + 0.3 ** 0.5 * noise).clamp(model.action_low, model.action_high)])
-    reach = torch.tensor([[0.5, 1.0], [0.5, 1.0]])  # ends at [2, 2], the nearest reachable point: cost 0.5
-    far = torch.tensor([[-1.0, -1.0], [-1.0, -1.0]])  # ends at [-1, -2]: cost 17
-    final = lambda a: sub.z_hist[-1, :2] + a.sum(0)  # z_{t+2} = z_t + a_t + a_{t+1} on the visual entries
-    costs = [float((final(h) - sub.z_goal).pow(2).mean()) for h in heads]
-    assert min(costs) > 0.5  # the precondition: no draw is as good as `reach`
-    for carried, wins in ((reach, True), (far, False)):
-        planner.generator = torch.Generator().manual_seed(0)
-        chosen, info = planner._refine(sub, Z, actions, carried)
-        assert info["refine_carried"] is wins
-        if wins:
-            assert info["refine_index"] == 4 and info["refine_cost"] == pytest.approx(0.5)
-            torch.testing.assert_close(chosen, reach)
-        else:
-            assert info["refine_index"] == plain_info["refine_index"] == int(np.argmin(costs))
-            torch.testing.assert_close(chosen, plain)
-
-
-def test_centred_refinement_draws_around_the_carried_plan():
-    model, sub, Z, actions, _ = tiny_problem()
-    planner = GVPWMPlanner(model, GVPWMConfig(C=4, refine_carry="centre"))
-    planner.W, planner.low, planner.high = 2, model.action_low, model.action_high
-    planner.generator = torch.Generator().manual_seed(0)
-    carried = torch.tensor([[0.5, 0.5], [-0.5, 0.0]])
-    planner._refine(sub, Z, actions, carried)
-    heads = planner.last_refinement["heads"]
-    noise = torch.randn((3, *actions.shape), generator=torch.Generator().manual_seed(0))
-    torch.testing.assert_close(heads[0], actions)  # A* is still candidate 0
-    torch.testing.assert_close(heads[1:4], (carried + 0.3 ** 0.5 * noise).clamp(model.action_low, model.action_high))
-    torch.testing.assert_close(heads[4], carried)  # and the carried plan itself the last one
-
-
-def test_refine_carry_hands_the_last_refined_plan_shifted_to_the_next_refinement():
-    model = pointmass()
-    planner = GVPWMPlanner(model, dataclasses.replace(FAST, C=8, refine_carry="candidate"))
-    seen, original = [], planner._refine
-
-    def spy(sub, Z, actions, carried=None):
-        seen.append(None if carried is None else carried.clone())
-        return original(sub, Z, actions, carried)
-
-    planner._refine = spy
-    planner.reset(PlanningProblem(goal_image=frame(visual([1, 1])), horizon=3,
-                                  video_plan=straight_video([0, 0], [1, 1], 3)))
-    sim, executed = ToySim(model, [0, 0, 3]), []
-    for t in range(3):
-        result = planner.plan(sim.history(), t)
-        executed.append(planner.executed.clone())
-        sim.step(result.actions)
-    assert seen[0] is None  # nothing refined yet at the first step
-    for t in (1, 2):
-        torch.testing.assert_close(seen[t], executed[t - 1][t:])  # the previous step's refined tail
-
-
-def test_commit_final_runs_the_first_goal_ranked_pick_open_loop():
-    model = pointmass()
-    cfg = dataclasses.replace(FAST, C=8, refine_horizon=2, commit_final=True)
-    planner = GVPWMPlanner(model, cfg)
-    planner.reset(PlanningProblem(goal_image=frame(visual([1, 1])), horizon=4,
-                                  video_plan=straight_video([0, 0], [1, 1], 4)))
-    sim, infos, chunks = ToySim(model, [0, 0, 3]), [], []
-    for t in range(4):
-        result = planner.plan(sim.history(), t)
-        infos.append(result.info)
-        chunks.append(result.actions)
-        if t == 2:
-            pick = planner.executed[3].clone()  # the pick's second step, ranked by the goal at n = 2
-            candidates = planner.last_refinement
-        sim.step(result.actions)
-    # Re-planned while the rollouts stop short of the end (n = 4, 3: against z*), and at n = 2 (the goal); not at 1.
-    assert [i["replanned"] for i in infos] == [True, True, True, False]
-    assert [i.get("refine_horizon") for i in infos[:3]] == [2, 2, 2]
-    assert candidates["heads"].shape == (8, 2, 2) and candidates["costs"].shape == (8,)
-    with torch.no_grad():
-        raw = model.denormalize_actions(pick).numpy().reshape(chunks[3].shape)
-    np.testing.assert_allclose(chunks[3], raw)
-
-
-def test_commit_final_needs_a_refine_horizon():
-    with pytest.raises(ValueError, match="commit_final needs the refinement with a refine_horizon"):
-        GVPWMConfig(commit_final=True)
-    with pytest.raises(ValueError, match="commit_final"):
-        GVPWMConfig(commit_final=True, refine_horizon=5, refine=False)
-
-
-def test_top_k_refinement_executes_the_mean_of_the_k_best_heads():
-    model, sub, Z, actions, _ = tiny_problem()
-    picks = {}
-    for k in (1, 4):
-        planner = GVPWMPlanner(model, GVPWMConfig(C=32, refine_horizon=1, refine_topk=k))
-        planner.W, planner.generator = 2, torch.Generator().manual_seed(0)
-        planner.low, planner.high = model.action_low, model.action_high
-        picks[k] = planner._refine(sub, Z, actions)
-    # The same 32 heads as in the short-horizon test: rank them by hand, average the best 4.
-    noise = torch.randn((31, 1, 2), generator=torch.Generator().manual_seed(0))
-    heads = torch.cat([actions[None, :1], (actions[:1] + 0.3 ** 0.5 * noise).clamp(model.action_low, model.action_high)])
-    z1 = rollout(model, sub.z_hist, sub.a_hist, heads)[:, 0, :2].detach()
-    order = (z1 - Z[0, :2]).pow(2).mean(-1).argsort()
-    torch.testing.assert_close(picks[1][0][:1], heads[order[0]])
-    torch.testing.assert_close(picks[4][0][:1], heads[order[:4]].mean(0))
-    torch.testing.assert_close(picks[4][0][1:], actions[1:])  # the tail stays A*'s
-    # The medoid rule executes the one of the best 4 nearest the other three, and reports it.
-    planner = GVPWMPlanner(model, GVPWMConfig(C=32, refine_horizon=1, refine_topk=4, refine_topk_rule="medoid"))
-    planner.W, planner.generator = 2, torch.Generator().manual_seed(0)
-    planner.low, planner.high = model.action_low, model.action_high
-    chosen, info = planner._refine(sub, Z, actions)
-    best4 = heads[order[:4]].flatten(1)
-    spread = [float(sum((a - b).pow(2).sum() for b in best4)) for a in best4]
-    medoid = int(order[int(np.argmin(spread))])
-    assert info["refine_index"] == medoid
-    torch.testing.assert_close(chosen[:1], heads[medoid])
-    assert picks[4][1]["refine_index"] == picks[1][1]["refine_index"] == int(order[0])
-    assert picks[4][1]["refine_topk"] == 4
-
-
-def refine_random_problem(planner: GVPWMPlanner, model: WorldModel):
-    """One refinement of `planner` on a random 3-step subproblem of small_world_model's sizes (W = 4, bounds +-1):
-    (the subproblem, the refined actions, the info)."""
-    H, D, A, n = model.history, model.latent_dim, model.action_dim, 3
-    g = torch.Generator().manual_seed(1)
-    sub = Subproblem(torch.randn(H, D, generator=g) * 0.5, torch.randn(H - 1, A, generator=g) * 0.5,
-                     torch.zeros(n - 1, 4), torch.randn(4, generator=g) * 0.5)
-    Z, actions = torch.randn(n, D, generator=g) * 0.5, torch.randn(n, A, generator=g).clamp(-1, 1) * 0.5
-    planner.W, planner.generator = 4, torch.Generator().manual_seed(0)
-    planner.low, planner.high = -torch.ones(A), torch.ones(A)
-    return (sub, *planner._refine(sub, Z, actions))
-
-
-def ensemble_pair(tmp_path):
-    """small_world_model and a second model on the same encoder with other predictor weights, saved as checkpoints."""
-    from gvpwm_ros.world_model.model import save_checkpoint
-
-    model, other = small_world_model(), small_world_model()
-    with torch.no_grad():
-        for p in other.predictor.parameters():
-            p.copy_(torch.randn_like(p) * 0.3)
-    save_checkpoint(other, tmp_path / "member.pt")
-    return model, tmp_path / "member.pt"
-
-
-@pytest.mark.parametrize("rule", ["max", "mean"])
-def test_ensemble_refinement_ranks_by_the_members_worst_or_mean_cost(tmp_path, rule):
-    model, member_path = ensemble_pair(tmp_path)
-    planner = GVPWMPlanner(model, GVPWMConfig(C=32, refine_ensemble=[str(member_path)], refine_ensemble_rule=rule))
-    assert planner.config.refine_ensemble == (str(member_path),) and len(planner.ensemble) == 1
-    member = planner.ensemble[0]
-    sub, chosen, info = refine_random_problem(planner, model)
-    heads = planner.last_refinement["heads"]
-    by_hand = torch.stack([(rollout(m, sub.z_hist, sub.a_hist, heads)[:, -1, :4] - sub.z_goal).pow(2).mean(-1)
-                           for m in (model, member)])
-    assert not torch.allclose(by_hand[0], by_hand[1])  # the two models do disagree
-    combined = by_hand.max(0).values if rule == "max" else by_hand.mean(0)
-    torch.testing.assert_close(planner.last_refinement["costs"], combined)
-    torch.testing.assert_close(planner.last_refinement["member_costs"][0], by_hand[1])
-    assert info["refine_index"] == int(combined.argmin())
-    torch.testing.assert_close(chosen, heads[int(combined.argmin())])
-
-
-def test_ensemble_members_must_share_the_planners_latent_space(tmp_path):
-    from gvpwm_ros.world_model.model import save_checkpoint
-
-    model, _ = ensemble_pair(tmp_path)
-    stranger = small_world_model()
-    with torch.no_grad():
-        next(stranger.encoder.parameters()).add_(0.1)
-    save_checkpoint(stranger, tmp_path / "stranger.pt")
-    with pytest.raises(ValueError, match="another encoder"):
-        GVPWMPlanner(model, GVPWMConfig(refine_ensemble=[str(tmp_path / "stranger.pt")]))
-    with pytest.raises(FileNotFoundError, match="nowhere.pt"):
-        GVPWMPlanner(model, GVPWMConfig(refine_ensemble=[str(tmp_path / "nowhere.pt")]))
-    with pytest.raises(ValueError, match="needs a WorldModel with an encoder"):
-        GVPWMPlanner(pointmass(), GVPWMConfig(refine_ensemble=[str(tmp_path / "member.pt")]))
-
-
-def test_ensemble_names_resolve_to_the_shipped_checkpoints():
-    """The shipped Push-T default and pusht_wm_v4_blur share the frozen encoder, so they make an ensemble."""
-    from gvpwm_ros.planning.factory import default_checkpoint
-    from gvpwm_ros.world_model.model import load_checkpoint
-
-    model, _ = load_checkpoint(default_checkpoint("pusht"))
-    planner = GVPWMPlanner(model, GVPWMConfig(refine_ensemble=["pusht_wm_v4_blur"]))
-    assert planner.ensemble[0].cfg.hidden == 512 and model.cfg.hidden == 256
-
-
-class PoseIdentity(torch.nn.Module):
-    """A 'probe' whose latent is the pose itself: agent xy, block xy, cos, sin of the block angle."""
-
-    def forward(self, z: torch.Tensor) -> torch.Tensor:
-        return z
-
-
-def test_pose_margin_is_the_success_tests_margin():
-    from gvpwm_ros.planning.common import pose_margin
-
-    goal = torch.tensor([100.0, 100.0, 200.0, 200.0, 1.0, 0.0])
-    rad = np.radians
-    z = torch.tensor([[103.0, 104.0, 200.0, 200.0, np.cos(rad(10)), np.sin(rad(10))],  # 5 / 20, 10 / 20 deg
-                      [100.0, 100.0, 230.0, 240.0, 1.0, 0.0],  # position 50 / 20
-                      [100.0, 100.0, 200.0, 200.0, np.cos(rad(-170)), np.sin(rad(-170))]],  # wraps: 170 deg
-                     dtype=torch.float32)
-    torch.testing.assert_close(pose_margin(PoseIdentity(), z, goal), torch.tensor([0.5, 2.5, 8.5]))
-
-
-def test_pose_refinement_ranks_by_the_probes_margin(tmp_path):
-    from gvpwm_ros.planning.common import pose_margin
-    from gvpwm_ros.world_model.evaluate import Probe, save_probe
-
-    model = small_world_model()
-    torch.manual_seed(3)
-    save_probe(Probe(model.visual_dim, 6), tmp_path / "probe.pt")
-    planner = GVPWMPlanner(model, GVPWMConfig(C=32, refine_cost="pose", refine_probe=str(tmp_path / "probe.pt")))
-    sub, chosen, info = refine_random_problem(planner, model)
-    heads = planner.last_refinement["heads"]
-    with torch.no_grad():
-        by_hand = pose_margin(planner.probe, rollout(model, sub.z_hist, sub.a_hist, heads)[:, -1, :4], sub.z_goal)
-    torch.testing.assert_close(planner.last_refinement["costs"], by_hand)
-    assert info["refine_index"] == int(by_hand.argmin()) and len(set(by_hand.tolist())) > 1
-    torch.testing.assert_close(chosen, heads[int(by_hand.argmin())])
-
-
-def test_pose_probe_is_checked_against_the_world_model(tmp_path):
-    from gvpwm_ros.planning.factory import default_checkpoint
-    from gvpwm_ros.world_model.evaluate import Probe, save_probe
-    from gvpwm_ros.world_model.model import load_checkpoint
-
-    model = small_world_model()
-    save_probe(Probe(model.visual_dim + 1, 6), tmp_path / "wide.pt")
-    with pytest.raises(ValueError, match="needs a Push-T probe"):
-        GVPWMPlanner(model, GVPWMConfig(refine_cost="pose", refine_probe=str(tmp_path / "wide.pt")))
-    with pytest.raises(FileNotFoundError, match="nowhere.pt"):
-        GVPWMPlanner(model, GVPWMConfig(refine_cost="pose", refine_probe=str(tmp_path / "nowhere.pt")))
-    with pytest.raises(ValueError, match="maps 32 latent entries"):  # "": the shipped Push-T probe, for 32 entries
-        GVPWMPlanner(model, GVPWMConfig(refine_cost="pose"))
-    shipped, _ = load_checkpoint(default_checkpoint("pusht"))
-    assert GVPWMPlanner(shipped, GVPWMConfig(refine_cost="pose")).probe is not None
 
 
 def test_runs_are_deterministic():
@@ -766,25 +425,18 @@ def test_execute_k_steps_per_solve():
 @pytest.mark.parametrize("field, value", [("lambda_v", -1.0), ("lambda_g", -0.1), ("I_alm", 0), ("O_alm", 2.5),
                                           ("rho_0", 0.0), ("gamma", 0.5), ("rho_max", 0.5), ("lr", 0.0), ("K", 0),
                                           ("C", 0), ("sigma2", -0.3), ("action_param", "sigmoid"),
-                                          ("alignment", "l1"), ("adam_betas", (0.9, 1.5)),
-                                          ("action_limit", 0.0), ("refine_cost", "video"),
-                                          ("refine_horizon", 0), ("refine_horizon", 2.5),
-                                          ("refine_topk", 0), ("refine_topk", 2.5), ("refine_topk", 501),
-                                          ("robust_scale", 0.0), ("robust_scale", "big"),
-                                          ("refine_precision", "float16"), ("compile", "yes"),
-                                          ("refine_carry", True), ("commit_final", "no"),
-                                          ("refine_topk_rule", "median"), ("refine_ensemble_rule", "min"),
-                                          ("refine_ensemble", "pusht_wm_v4_blur"), ("refine_ensemble", [""]),
-                                          ("refine_ensemble", 3), ("refine_probe", 3), ("refine_cost", "probe")])
+                                          ("alignment", "l1"), ("action_limit", 0.0), ("refine_horizon", 0),
+                                          ("refine_horizon", 2.5), ("C", 2.5), ("compile", "yes")])
 def test_bad_config_values_raise_naming_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         GVPWMConfig(**{field: value})
 
 
-def test_robust_scale_needs_the_mse_alignment():
-    with pytest.raises(ValueError, match="robust_scale applies to alignment='mse' only"):
-        GVPWMConfig(robust_scale=0.01)  # the default alignment is cosine
-    GVPWMConfig(alignment="mse", robust_scale=0.01)
+def test_config_holds_the_papers_parameters_and_the_ablation_switches_only():
+    assert [f.name for f in dataclasses.fields(GVPWMConfig)] == [
+        "lambda_v", "lambda_g", "lambda_r", "I_alm", "O_alm", "rho_0", "gamma", "rho_max", "lr", "K", "refine", "C",
+        "sigma2", "refine_horizon", "video_init", "random_init_std", "video_loss", "collocation", "action_param",
+        "action_limit", "mpc", "alignment", "seed", "compile"]
 
 
 def test_paper_config_per_setting():
@@ -809,7 +461,7 @@ def test_tuned_preset_departs_from_the_paper_only_where_documented():
         changed = {f.name for f in dataclasses.fields(tuned) if getattr(tuned, f.name) != getattr(paper, f.name)}
         short_ranking = {"refine_horizon"} if env == "pusht" else set()  # Wall's model holds over the horizon
         assert changed == {"alignment", "lambda_v", "I_alm", "O_alm", "gamma", "compile"} | short_ranking, changed
-        assert tuned.compile and not paper.compile  # the compiled gradient: same function, faster (session 29)
+        assert tuned.compile and not paper.compile  # the compiled gradient: the same function, faster
         assert tuned.refine_horizon == (5 if env == "pusht" else None) and paper.refine_horizon is None
         assert tuned.alignment == "mse" and tuned.lambda_v > paper.lambda_v and tuned.I_alm * tuned.O_alm == 100
         # The penalty still reaches rho_max within the solve, as the paper's schedule does.

@@ -48,10 +48,10 @@ class CEMPlanner(ShootingPlanner):
                                 dtype=self.dtype)
             noise[0] = 0.0  # sample 0 is the mean itself
             samples = (mean + std * noise).clamp(self.low, self.high)  # (S, n, A)
-            z_final = rollout(wm, z_hist, a_hist, samples, cfg.precision)[:, -1]  # (S, D)
+            z_final = rollout(wm, z_hist, a_hist, samples)[:, -1]  # (S, D)
             costs = goal_cost(z_final[:, : wm.visual_dim], self.z_goal)
             elite = samples[costs.topk(cfg.topk, largest=False).indices]  # (k, n, A)
             mean, std = elite.mean(0), elite.std(0)
-        z_mean = rollout(wm, z_hist, a_hist, mean[None], cfg.precision)[0, -1]
+        z_mean = rollout(wm, z_hist, a_hist, mean[None])[0, -1]
         return mean, {"cost_goal": float(goal_cost(z_mean[: wm.visual_dim], self.z_goal)),
                       "cost_goal_best_sample": float(costs.min()), "iterations": cfg.iterations}

@@ -11,7 +11,6 @@ import torch
 import torch.nn as nn
 
 from gvpwm_ros.planning.base import History, PlanningProblem
-from gvpwm_ros.planning.config import PRECISIONS
 from gvpwm_ros.world_model.base import LatentWorldModel
 
 
@@ -53,19 +52,6 @@ def squash(u: torch.Tensor, low: torch.Tensor, high: torch.Tensor) -> torch.Tens
 def goal_cost(z_visual: torch.Tensor, z_goal: torch.Tensor) -> torch.Tensor:
     """L_goal: MSE over the visual entries, (..., visual_dim) against (visual_dim,) -> (...)."""
     return (z_visual - z_goal).pow(2).mean(-1)
-
-
-def pose_margin(probe: nn.Module, z_visual: torch.Tensor, goal_visual: torch.Tensor) -> torch.Tensor:
-    """(...,) Push-T's success test between the poses a probe reads from visual latents (..., visual_dim) and from
-    a goal latent (visual_dim,): max(joint agent + block position error / 20, wrapped block angle error / 20 deg),
-    below 1 where the test would pass. The probe returns agent xy, block xy, cos and sin of the block angle."""
-    from gvpwm_ros.envs.pusht_geometry import ANGLE_TOLERANCE, POSITION_TOLERANCE
-
-    p, g = probe(z_visual.float()), probe(goal_visual[None].float())[0]
-    position = (p[..., :4] - g[:4]).norm(dim=-1)
-    turn = torch.atan2(p[..., 5], p[..., 4]) - torch.atan2(g[5], g[4])
-    angle = torch.atan2(torch.sin(turn), torch.cos(turn)).abs()
-    return torch.maximum(position / POSITION_TOLERANCE, angle / ANGLE_TOLERANCE).to(z_visual.dtype)
 
 
 def check_frames(frames: np.ndarray, what: str) -> None:
@@ -154,23 +140,17 @@ class Adam:
 
 
 def rollout(world_model: LatentWorldModel, z_hist: torch.Tensor, a_hist: torch.Tensor,
-            actions: torch.Tensor, precision: str = "float32") -> torch.Tensor:
+            actions: torch.Tensor) -> torch.Tensor:
     """Open-loop rollout of B action sequences from the real history: one batched predict call per model step.
 
     z_hist (H, D), a_hist (H-1, A), actions (B, n, A) -> (B, n, D) latents z_{t+1..t+n}, in z_hist's dtype.
-    Differentiable (GD uses it with gradients; CEM and the refinement call it under no_grad). precision="bfloat16"
-    runs the predictor under torch.autocast: on CPUs with AMX or AVX512-BF16 a batch-500 rollout is about 1.8x faster,
-    and WorldModel's residual predictor keeps the latent itself in float32 (z_{t+1} = z_t + a bfloat16 product),
-    so only the predicted change carries bfloat16's 3 significant digits.
+    Differentiable (GD uses it with gradients; CEM and the refinement call it under no_grad).
     """
-    if precision not in PRECISIONS:
-        raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
     B, n, _ = actions.shape
     H = world_model.history
     a_all = torch.cat([a_hist.expand(B, -1, -1), actions], dim=1)  # (B, H-1+n, A)
     zs = list(z_hist.expand(B, -1, -1).unbind(1))  # H tensors (B, D)
-    with torch.autocast(z_hist.device.type, dtype=torch.bfloat16, enabled=precision == "bfloat16"):
-        for k in range(n):
-            nxt = world_model.predict(torch.stack(zs[-H:], dim=1), a_all[:, k : k + H])
-            zs.append(nxt.to(z_hist.dtype))
+    for k in range(n):
+        nxt = world_model.predict(torch.stack(zs[-H:], dim=1), a_all[:, k : k + H])
+        zs.append(nxt.to(z_hist.dtype))
     return torch.stack(zs[H:], dim=1)

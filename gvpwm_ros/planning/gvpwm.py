@@ -8,9 +8,9 @@ A = a_{t..T-1}; the real window z_{t-H+1..t}, a_{t-H+1..t-1} is fixed. The probl
          + sum_{tau=t}^{T-1} (lambda_tau . c_tau + rho / 2 ||c_tau||^2),
     c_tau = z_{tau+1} - f(z_{tau-H+1..tau}, a_{tau-H+1..tau}),
 
-with video and goal costs on the compared part of the latent (the visual part, plus the proprio position read from
-the images when align_proprio is on) and c_tau on the whole latent. All n constraints are evaluated by one
-predict call: the H-frame windows of [real history | Z] are unfolded into a batch (no loop over time).
+with video and goal costs on the visual part of the latent (goal images and video plans show no proprioception)
+and c_tau on the whole latent. All n constraints are evaluated by one predict call: the H-frame windows of
+[real history | Z] are unfolded into a batch (no loop over time).
 """
 
 from __future__ import annotations
@@ -26,9 +26,8 @@ import torch.nn.functional as F
 
 from gvpwm_ros.planning.base import History, Planner, PlanningProblem, PlanResult
 from gvpwm_ros.planning.common import (Adam, action_bounds, check_problem, check_step, device_and_dtype, encode_frames,
-                                       encode_history, goal_cost, pose_margin, rollout, squash)
+                                       encode_history, goal_cost, rollout, squash)
 from gvpwm_ros.planning.config import GVPWMConfig
-from gvpwm_ros.planning.factory import checkpoint_path
 from gvpwm_ros.world_model.base import LatentWorldModel
 
 log = logging.getLogger(__name__)
@@ -43,9 +42,9 @@ class Subproblem:
     a_hist: torch.Tensor
     """(H - 1, action_dim) executed normalised actions a_{t-H+1..t-1}."""
     video_target: torch.Tensor
-    """(n - 1, W) video_target(z_vid_{t+1..T-1}): what L_vid compares z_{t+1..T-1}[:W] with."""
+    """(n - 1, V) video_target(z_vid_{t+1..T-1}): what L_vid compares the visual parts z_{t+1..T-1}[:V] with."""
     z_goal: torch.Tensor
-    """(W,) z_g = E(o_g): the compared entries, W = visual_dim (+ the proprio position with align_proprio)."""
+    """(V,) z_g = E(o_g), the goal image's visual latent (V = visual_dim)."""
 
 
 def video_target(z_vid: torch.Tensor, alignment: str) -> torch.Tensor:
@@ -53,17 +52,12 @@ def video_target(z_vid: torch.Tensor, alignment: str) -> torch.Tensor:
     return F.normalize(z_vid, dim=-1) if alignment == "cosine" else z_vid
 
 
-def video_cost(z_mid: torch.Tensor, target: torch.Tensor, alignment: str,
-               robust_scale: float | None = None) -> torch.Tensor:
-    """L_vid of (..., m, W) latents z_{t+1..T-1} against the (m, W) video targets -> (...): the cosine loss
-    sum ||phi(z) - phi(z_vid)||^2, or the per-frame MSE summed over frames. With a robust_scale s (MSE only), each
-    entry's squared error e enters as s * log(1 + e / s): e itself near the video, a pull that fades far from it."""
+def video_cost(z_mid: torch.Tensor, target: torch.Tensor, alignment: str) -> torch.Tensor:
+    """L_vid of (..., m, V) visual latents z_{t+1..T-1} against the (m, V) video targets -> (...): the cosine loss
+    sum ||phi(z) - phi(z_vid)||^2, or the per-frame MSE summed over frames."""
     if alignment == "cosine":
         return (F.normalize(z_mid, dim=-1) - target).pow(2).sum((-2, -1))
-    sq = (z_mid - target).pow(2)
-    if robust_scale is not None:
-        sq = robust_scale * torch.log1p(sq / robust_scale)
-    return sq.mean(-1).sum(-1)
+    return (z_mid - target).pow(2).mean(-1).sum(-1)
 
 
 def constraint_violations(world_model: LatentWorldModel, sub: Subproblem, Z: torch.Tensor,
@@ -81,8 +75,8 @@ def constraint_violations(world_model: LatentWorldModel, sub: Subproblem, Z: tor
 def augmented_lagrangian_terms(world_model: LatentWorldModel, config: GVPWMConfig, sub: Subproblem, Z: torch.Tensor,
                                actions: torch.Tensor, lam: torch.Tensor, rho: float) -> dict[str, torch.Tensor]:
     """Every term of L_rho (Eq. auglag) at (Z, A): Z (n, latent_dim) = z_{t+1..T}, actions (n, action_dim) = a_{t..T-1}
-    (bounded, normalised), lam (n, latent_dim) = lambda_{t..T-1}. The costs compare the first W = len(z_goal)
-    latent entries.
+    (bounded, normalised), lam (n, latent_dim) = lambda_{t..T-1}. The costs compare the visual part, the first
+    V = len(z_goal) latent entries.
 
     Returns the unweighted L_vid, L_goal, L_act = sum ||a||^2; the weighted cost_video, cost_goal, cost_action and
     their sum cost_total (C~); dyn_multiplier = sum lambda . c, dyn_penalty = rho / 2 sum ||c||^2; lagrangian; and
@@ -92,7 +86,7 @@ def augmented_lagrangian_terms(world_model: LatentWorldModel, config: GVPWMConfi
     c = constraint_violations(world_model, sub, Z, actions)
 
     # z_{t+1..T-1}, the frames the video guides (the start is real, the end is the goal's)
-    L_vid = video_cost(Z[:-1, :V], sub.video_target, config.alignment, config.robust_scale)
+    L_vid = video_cost(Z[:-1, :V], sub.video_target, config.alignment)
     L_goal = goal_cost(Z[-1, :V], sub.z_goal)
     L_act = actions.pow(2).sum()
 
@@ -105,44 +99,11 @@ def augmented_lagrangian_terms(world_model: LatentWorldModel, config: GVPWMConfi
     return terms
 
 
-def lagrangian_gradient(world_model: LatentWorldModel, config: GVPWMConfig, sub: Subproblem, Z: torch.Tensor,
-                        actions: torch.Tensor, lam: torch.Tensor, rho: float, x: torch.Tensor) -> torch.Tensor:
-    """dL_rho/dx of augmented_lagrangian_terms()["lagrangian"], where Z and actions are functions of the leaf x.
+class LagrangianGradient:
+    """dL_rho/dx at the flat leaf x = [Z | U]: torch.func.grad of the reference L_rho (augmented_lagrangian_terms),
+    run eagerly, or with compile (GVPWMConfig.compile) through torch.compile.
 
-    The hot path of the solver: autograd runs only through the predictor (and the action map); the cost terms'
-    gradients are closed-form, which saves recording and replaying ~30 tiny ops per step (tests check it against
-    autograd on the reference function above). Cosine: d||phi(z) - p||^2/dz = 2 (I - u u^T)(u - p) / ||z||, u = phi(z).
-    """
-    V = sub.z_goal.shape[-1]  # compared entries
-    c = constraint_violations(world_model, sub, Z, actions)
-    with torch.no_grad():
-        g_c = lam + rho * c  # dL/dc
-        g_Z = torch.zeros_like(Z)  # dL/dZ through the cost terms
-        lambda_v = config.lambda_v if config.video_loss else 0.0
-        if lambda_v > 0 and len(Z) > 1:
-            z = Z[:-1, :V]
-            if config.alignment == "cosine":
-                norm = z.norm(dim=-1, keepdim=True).clamp_min(1e-12)  # F.normalize's eps
-                u = z / norm
-                r = u - sub.video_target
-                g_Z[:-1, :V] = (2 * lambda_v) * (r - u * (u * r).sum(-1, keepdim=True)) / norm
-            else:
-                r = z - sub.video_target
-                if config.robust_scale is not None:  # d/dr s log(1 + r^2 / s) = 2 r / (1 + r^2 / s)
-                    r = r / (1 + r.pow(2) / config.robust_scale)
-                g_Z[:-1, :V] = (2 * lambda_v / V) * r
-        g_Z[-1, :V] = (2 * config.lambda_g / V) * (Z[-1, :V] - sub.z_goal)
-        g_a = (2 * config.lambda_r) * actions
-    (grad,) = torch.autograd.grad([c, actions], x, [g_c, g_a])
-    grad[: Z.numel()] += g_Z.view(-1)  # Z is the first block of x
-    return grad
-
-
-class CompiledGradient:
-    """lagrangian_gradient's result by torch.compile of torch.func.grad of the reference L_rho
-    (augmented_lagrangian_terms), for GVPWMConfig.compile.
-
-    Why: a solve takes 100-625 gradients per MPC step on 1-25 windows, where the eager gradient is bound by the
+    Why compile: a solve takes 100-625 gradients per MPC step on 1-25 windows, where the eager gradient is bound by the
     overhead of its ~100 small ops (a width-256 predictor's batch-1 forward and input gradient: ~1 ms), not by
     arithmetic. Inductor fuses the forward and backward into a few C++ kernels around the matmuls.
 
@@ -152,7 +113,7 @@ class CompiledGradient:
     outer iteration's rho a recompile.
     """
 
-    def __init__(self, world_model: LatentWorldModel, config: GVPWMConfig, actions_of) -> None:
+    def __init__(self, world_model: LatentWorldModel, config: GVPWMConfig, actions_of, compile: bool = False) -> None:
         import torch._dynamo
 
         # Compiled programs are cached per code object (torch.func's wrapper, shared by every planner in the
@@ -162,7 +123,9 @@ class CompiledGradient:
         self.world_model, self.config, self.actions_of = world_model, config, actions_of
         self.D, self.A = world_model.latent_dim, world_model.action_dim
         self.device, self.dtype = device_and_dtype(world_model)
-        self._grad = torch.compile(torch.func.grad(self._lagrangian))
+        self._grad = torch.func.grad(self._lagrangian)
+        if compile:
+            self._grad = torch.compile(self._grad)
 
     def _lagrangian(self, x: torch.Tensor, z_hist: torch.Tensor, a_hist: torch.Tensor, targets: torch.Tensor,
                     z_goal: torch.Tensor, lam: torch.Tensor, rho: torch.Tensor) -> torch.Tensor:
@@ -172,7 +135,7 @@ class CompiledGradient:
         return augmented_lagrangian_terms(self.world_model, self.config, sub, Z, actions, lam, rho)["lagrangian"]
 
     def __call__(self, sub: Subproblem, x: torch.Tensor, lam: torch.Tensor, rho: float) -> torch.Tensor:
-        """dL_rho/dx at the flat leaf x = [Z | U] (n (latent_dim + action_dim),), like lagrangian_gradient."""
+        """dL_rho/dx at the flat leaf x = [Z | U] (n (latent_dim + action_dim),)."""
         return self._grad(*self._inputs(sub, x, lam, rho))
 
     @staticmethod
@@ -180,13 +143,13 @@ class CompiledGradient:
         rho_t = torch.tensor(rho, dtype=x.dtype, device=x.device)
         return x.detach(), sub.z_hist, sub.a_hist, sub.video_target, sub.z_goal, lam, rho_t
 
-    def warmup(self, compared: int) -> None:
-        """Compile the three programs on zero inputs (n = 3, 2, 1); `compared` is W, the compared latent entries."""
-        H = self.world_model.history
+    def warmup(self) -> None:
+        """Compile the three programs on zero inputs (n = 3, 2, 1)."""
+        H, V = self.world_model.history, self.world_model.visual_dim
         like = {"device": self.device, "dtype": self.dtype}
         for n in (3, 2, 1):
             sub = Subproblem(torch.zeros(H, self.D, **like), torch.zeros(H - 1, self.A, **like),
-                             torch.zeros(n - 1, compared, **like), torch.zeros(compared, **like))
+                             torch.zeros(n - 1, V, **like), torch.zeros(V, **like))
             inputs = self._inputs(sub, torch.zeros(n * (self.D + self.A), **like), torch.zeros(n, self.D, **like), 1.0)
             if n == 3:  # only the horizon's dimension is symbolic (the history, latent and action sizes are fixed)
                 for i in (0, 3, 5):  # x, the video targets, lambda
@@ -199,65 +162,6 @@ def dual_update(lam: torch.Tensor, c: torch.Tensor, rho: float, gamma: float,
     """End of an outer iteration: lambda <- lambda + rho * c (with that iteration's rho); then
     rho <- min(gamma rho, rho_max)."""
     return lam + rho * c.detach(), min(gamma * rho, rho_max)
-
-
-def compared_dim(world_model: LatentWorldModel, config: GVPWMConfig) -> int:
-    """W: how many leading latent entries the video and goal costs compare. The visual part; with align_proprio
-    also the proprio position that follows it, read from the images by the world model's proprio readout."""
-    if not config.align_proprio:
-        return world_model.visual_dim
-    dims = getattr(world_model, "readout_dim", 0)
-    if not dims:
-        raise ValueError("align_proprio needs a world model with a proprio readout (WorldModel.proprio_position); "
-                         "this one has none: refit it with scripts/fit_proprio_readout.py")
-    return world_model.visual_dim + dims
-
-
-def load_ensemble(world_model: LatentWorldModel, names: tuple[str, ...]) -> list[LatentWorldModel]:
-    """The refine_ensemble checkpoints (paths, or names of shipped checkpoints), each checked to share the planner's
-    latent space: the same frozen encoder weights, latent size, action chunk and normalisation statistics."""
-    if not names:
-        return []
-    from gvpwm_ros.world_model.model import load_checkpoint
-    from gvpwm_ros.world_model.train import encoder_fingerprint
-
-    if not hasattr(world_model, "encoder"):
-        raise ValueError("GVPWMConfig.refine_ensemble needs a WorldModel with an encoder (to check that the members "
-                         f"share its latent space), got {type(world_model).__name__}")
-    members, (device, dtype) = [], device_and_dtype(world_model)
-    for name in names:
-        path = checkpoint_path(name)
-        model, _ = load_checkpoint(path)
-        if (model.latent_dim, model.action_dim, model.history) != (world_model.latent_dim, world_model.action_dim,
-                                                                    world_model.history):
-            raise ValueError(f"refine_ensemble member {path}: latent, action or history size differs from the "
-                             "planner's world model")
-        if encoder_fingerprint(model) != encoder_fingerprint(world_model):
-            raise ValueError(f"refine_ensemble member {path} has another encoder than the planner's world model "
-                             "(another latent space): train its predictor with gvpwm train --encoder-from")
-        if (model.cfg.action_stats, model.cfg.proprio_stats) != (world_model.cfg.action_stats,
-                                                                 world_model.cfg.proprio_stats):
-            raise ValueError(f"refine_ensemble member {path} normalises actions or proprioception differently")
-        members.append(model.to(device=device, dtype=dtype))
-    return members
-
-
-def load_pose_probe(world_model: LatentWorldModel, config: GVPWMConfig) -> torch.nn.Module:
-    """refine_cost="pose"'s probe (config.refine_probe: a path, a shipped name, or "" for the env's shipped probe),
-    checked to read the world model's visual latent and to return a Push-T pose."""
-    from gvpwm_ros.world_model.evaluate import load_probe
-
-    path = checkpoint_path(config.refine_probe or f"{getattr(getattr(world_model, 'cfg', None), 'env', 'pusht')}_probe")
-    if not path.exists():
-        raise FileNotFoundError(f"refine_probe {path} not found (refine_cost='pose' needs a pose probe)")
-    probe = load_probe(path)
-    d_in, d_out = probe.net[0].in_features, probe.net[-1].out_features
-    if d_in != world_model.visual_dim or d_out != 6:
-        raise ValueError(f"refine_probe {path} maps {d_in} latent entries to {d_out}: refine_cost='pose' needs a "
-                         f"Push-T probe (agent xy, block xy, cos, sin) of this world model's {world_model.visual_dim}"
-                         "-entry visual latent")
-    probe.requires_grad_(False)
-    return probe
 
 
 class GVPWMPlanner(Planner):
@@ -281,30 +185,28 @@ class GVPWMPlanner(Planner):
         self.horizon: int | None = None
         self.solution: dict | None = None
         """The last solve: step, Z (n, D), actions (n, A) = A* (bounded), executed (n, A) = the refined sequence."""
-        self.compiled: CompiledGradient | None = None
-        """The compiled L_rho gradient (config.compile, where compiling works); None: the eager one."""
+        self.gradient = LagrangianGradient(world_model, self.config, self.actions_of)
+        """The L_rho gradient the solver uses: the compiled one (config.compile, where compiling works), else eager."""
+        self.compiled: LagrangianGradient | None = None
+        """The compiled L_rho gradient (config.compile, where compiling works); None: the eager one is in use."""
         self.compile_s = 0.0
         """Seconds spent compiling it, here at construction (0 without config.compile)."""
         self.last_refinement: dict | None = None
-        """The last refinement's candidates: heads (C, h, A) bounded normalised actions, their costs (C,) (and the
-        refine_ensemble members' (M, C)); the Subproblem they were rolled out from and the terminal target (W,)."""
-        self.ensemble = load_ensemble(world_model, self.config.refine_ensemble)
-        """The refine_ensemble world models, loaded and checked against the planner's."""
-        self.probe = load_pose_probe(world_model, self.config) if self.config.refine_cost == "pose" else None
-        """The pose probe of refine_cost="pose"."""
+        """The last refinement's candidates: heads (C, h, A) bounded normalised actions, their costs (C,), the
+        Subproblem they were rolled out from and the terminal target (visual_dim,)."""
         if self.config.compile:
             self._compile()
 
     def _compile(self) -> None:
         t0 = time.perf_counter()
         try:
-            compiled = CompiledGradient(self.world_model, self.config, self.actions_of)
-            compiled.warmup(compared_dim(self.world_model, self.config))
+            compiled = LagrangianGradient(self.world_model, self.config, self.actions_of, compile=True)
+            compiled.warmup()
         except Exception as err:  # no C++ compiler, an unsupported op, ...: the eager gradient is the same function
             log.warning("GVP-WM: torch.compile of the L_rho gradient failed (%s: %s); using the eager gradient",
                         type(err).__name__, str(err).splitlines()[0] if str(err) else "")
         else:
-            self.compiled = compiled
+            self.compiled = self.gradient = compiled
         self.compile_s = time.perf_counter() - t0
 
     # ----------------------------------------------------------------------------------------------------- task
@@ -313,15 +215,14 @@ class GVPWMPlanner(Planner):
         check_problem(problem, needs_video=cfg.uses_video)
         wm, T = self.world_model, int(problem.horizon)
         D, A = wm.latent_dim, wm.action_dim
-        self.W = compared_dim(wm, cfg)
         self.horizon = T
-        self.z_goal = self._compared(np.asarray(problem.goal_image)[None])[0]
+        self.z_goal = self._visual(np.asarray(problem.goal_image)[None])[0]
         self.z_vid = None
         if problem.video_plan is not None and cfg.uses_video:
-            self.z_vid = self._compared(problem.video_plan)  # (T+1, W)
+            self.z_vid = self._visual(problem.video_plan)  # (T+1, visual_dim)
             self.video_targets = video_target(self.z_vid, cfg.alignment)
         else:  # no video: L_vid is weighted 0 here (uses_video), zero targets keep the loss code uniform
-            self.video_targets = torch.zeros(T + 1, self.W, device=self.device, dtype=self.dtype)
+            self.video_targets = torch.zeros(T + 1, wm.visual_dim, device=self.device, dtype=self.dtype)
         self.generator = torch.Generator(device=self.device).manual_seed(cfg.seed)
         # Primal variables per absolute time: Zs[i] = z_{i+1} (i < T), Us[i] = u_i, the unconstrained a_i (tanh)
         # or a_i itself (clip). Initialised at the first plan(), which knows the current latent (static prior).
@@ -335,14 +236,9 @@ class GVPWMPlanner(Planner):
         self.solution = None
         self.last_refinement = None
 
-    @torch.no_grad()
-    def _compared(self, frames: np.ndarray) -> torch.Tensor:
-        """(N, W) the compared latent entries of images that come without proprioception (goal, video plan): the
-        visual latent, and with align_proprio the proprio position the world model reads from it."""
-        z = encode_frames(self.world_model, frames, self.device, self.dtype)
-        if self.W > z.shape[-1]:
-            z = torch.cat([z, self.world_model.proprio_position(z).to(self.dtype)], dim=-1)
-        return z
+    def _visual(self, frames: np.ndarray) -> torch.Tensor:
+        """(N, visual_dim) the visual latents of images that come without proprioception (goal, video plan)."""
+        return encode_frames(self.world_model, frames, self.device, self.dtype)
 
     def actions_of(self, U: torch.Tensor) -> torch.Tensor:
         """Bounded normalised actions of the decision variables (tanh map, or the clipped values themselves)."""
@@ -376,8 +272,6 @@ class GVPWMPlanner(Planner):
         cfg = self.config
         if self.solved_at is None or step < self.solved_at:
             return True
-        if cfg.commit_final and self.horizon - self.solved_at <= cfg.refine_horizon:
-            return False  # the refinement ranked by the goal over all that is left: its pick runs open loop
         return cfg.mpc and step - self.solved_at >= cfg.K
 
     def _subproblem(self, history: History, step: int) -> Subproblem:
@@ -389,7 +283,7 @@ class GVPWMPlanner(Planner):
     def _initialise(self, z_t: torch.Tensor, step: int) -> None:
         """Primal initialisation (Algorithm 1 line 3): Z's visual part from the video plan (or, ablated, the current
         visual latent plus noise), its proprio part a static prior at the current state; A = 0 (u = 0)."""
-        cfg, V = self.config, self.W
+        cfg, V = self.config, self.world_model.visual_dim
         self.Zs[step:] = z_t
         if cfg.video_init or not cfg.collocation:  # fixed waypoints (no collocation) are the video latents too
             self.Zs[step:, :V] = self.z_vid[step + 1 :]
@@ -402,7 +296,7 @@ class GVPWMPlanner(Planner):
     def _solve(self, sub: Subproblem, step: int) -> dict:
         """The ALM loops of Algorithm 1 (lines 6-17) from the warm start, then the sampling refinement (line 18)."""
         cfg, wm = self.config, self.world_model
-        n, D, A, V = self.horizon - step, wm.latent_dim, wm.action_dim, self.W
+        n, D, A, V = self.horizon - step, wm.latent_dim, wm.action_dim, wm.visual_dim
         # One flat leaf x = [Z | U]: one Adam tensor, one gradient call. Frozen entries get a zero gradient, which
         # leaves Adam's moments and thus the entries at exactly their start (no collocation: Z's visual part).
         x = torch.cat([self.Zs[step:].reshape(-1), self.Us[step:].reshape(-1)]).requires_grad_(True)
@@ -411,7 +305,7 @@ class GVPWMPlanner(Planner):
             free_Z = torch.ones(n, D, device=self.device, dtype=self.dtype)
             free_Z[:, :V] = 0.0
             free = torch.cat([free_Z.reshape(-1), torch.ones(n * A, device=self.device, dtype=self.dtype)])
-        optimizer = Adam(x, lr=cfg.lr, betas=cfg.adam_betas)
+        optimizer = Adam(x, lr=cfg.lr)
         lam = torch.zeros(n, D, device=self.device, dtype=self.dtype)
         rho = cfg.rho_0
 
@@ -421,10 +315,7 @@ class GVPWMPlanner(Planner):
         for _ in range(cfg.O_alm):
             for _ in range(cfg.I_alm):
                 # Gradients for x only: the world model's weights are constants here (no weight gradients computed).
-                if self.compiled is not None:
-                    grad = self.compiled(sub, x, lam, rho)
-                else:
-                    grad = lagrangian_gradient(wm, cfg, sub, *variables(), lam, rho, x)
+                grad = self.gradient(sub, x, lam, rho)
                 optimizer.step(grad if free is None else grad.mul_(free))
                 if cfg.action_param == "clip":  # projected gradient step
                     with torch.no_grad():
@@ -444,10 +335,7 @@ class GVPWMPlanner(Planner):
             executed = actions.clone()
             if cfg.refine:
                 t0 = time.perf_counter()
-                carried = None
-                if cfg.refine_carry != "none" and self.executed is not None:  # a solve before this one
-                    carried = self.executed[step:].clone()  # the last refined plan, shifted by the steps executed
-                executed, refine_info = self._refine(sub, Z, actions, carried)
+                executed, refine_info = self._refine(sub, Z, actions)
                 info.update(refine_info, refine_time_s=time.perf_counter() - t0)
         if self.executed is None:
             self.executed = torch.zeros(self.horizon, A, device=self.device, dtype=self.dtype)
@@ -457,67 +345,23 @@ class GVPWMPlanner(Planner):
         return info
 
     @torch.no_grad()
-    def _refine(self, sub: Subproblem, Z: torch.Tensor, actions: torch.Tensor,
-                carried: torch.Tensor | None = None) -> tuple[torch.Tensor, dict]:
+    def _refine(self, sub: Subproblem, Z: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, dict]:
         """Sampling refinement: C candidates, A* and C - 1 draws of N(A*, sigma^2 I) clipped to the bounds, rolled out
-        open loop from the real history; the lowest cost wins (never worse than A* in the model): the terminal goal
-        cost, or with refine_cost="total" the whole cost C~ of the rollout. With a refine_horizon h shorter than the
-        remaining horizon, only the first h actions are perturbed and rolled out, and the terminal target is the
-        solve's own latent plan z*_{t+h} instead of the goal. `carried` (n, A), with refine_carry: the last MPC
-        step's refined actions for the same time steps, ranked as one more candidate (index C), and with
-        refine_carry="centre" also the centre of the C - 1 draws. With refine_ensemble, every member model costs
-        the same candidates from the same history against the same target, and the candidates are ranked by the
-        worst (refine_ensemble_rule="max") or the mean of the costs."""
-        cfg = self.config
-        n = actions.shape[0]
+        open loop from the real history; the lowest terminal cost wins (never worse than A* in the model). Over the
+        whole remaining horizon the cost is the goal cost; with a refine_horizon h shorter than the remaining
+        horizon, only the first h actions are perturbed and rolled out, and the terminal target is the solve's own
+        latent plan z*_{t+h} instead of the goal."""
+        cfg, wm = self.config, self.world_model
+        n, V = actions.shape[0], wm.visual_dim
         h = n if cfg.refine_horizon is None else min(cfg.refine_horizon, n)
         head = actions[:h]
-        centre = carried[:h] if carried is not None and cfg.refine_carry == "centre" else head
         noise = torch.randn((cfg.C - 1, *head.shape), generator=self.generator, device=self.device, dtype=self.dtype)
-        heads = torch.cat([head[None], (centre + math.sqrt(cfg.sigma2) * noise).clamp(self.low, self.high)])
-        if carried is not None:
-            heads = torch.cat([heads, carried[None, :h]])
-        target = sub.z_goal if h == n else Z[h - 1, : self.W]
-        costs = self._candidate_costs(self.world_model, sub, heads, target)
-        member_costs = None
-        if self.ensemble:
-            member_costs = torch.stack([self._candidate_costs(m, sub, heads, target) for m in self.ensemble])
-            every = torch.cat([costs[None], member_costs])
-            costs = every.max(0).values if cfg.refine_ensemble_rule == "max" else every.mean(0)
+        heads = torch.cat([head[None], (head + math.sqrt(cfg.sigma2) * noise).clamp(self.low, self.high)])
+        target = sub.z_goal if h == n else Z[h - 1, :V]
+        costs = goal_cost(rollout(wm, sub.z_hist, sub.a_hist, heads)[:, -1, :V], target)  # (C,)
         best = int(costs.argmin())
-        if cfg.refine_topk == 1:
-            head = heads[best]
-        else:
-            top = torch.topk(costs, cfg.refine_topk, largest=False).indices
-            if cfg.refine_topk_rule == "mean":  # inside the bounds: a mean of points in the box
-                head = heads[top].mean(0)
-            else:  # the medoid: the one of the k nearest all the others; it is the candidate reported
-                x = heads[top].flatten(1)
-                best = int(top[torch.cdist(x, x).pow(2).sum(1).argmin()])
-                head = heads[best]
-        refined = torch.cat([head, actions[h:]])
-        # for analysis (bench/refine_candidates.py): the candidates, their costs and what they were rolled out from
-        self.last_refinement = {"heads": heads, "costs": costs, "member_costs": member_costs, "sub": sub,
-                                "target": target}
+        refined = torch.cat([heads[best], actions[h:]])
+        # for analysis and data collection (data.planner_rollouts): the candidates, their costs and their origin
+        self.last_refinement = {"heads": heads, "costs": costs, "sub": sub, "target": target}
         return refined, {"refine_index": best, "refine_cost": float(costs[best]), "refine_cost_astar": float(costs[0]),
-                         "refine_horizon": h, "refine_topk": cfg.refine_topk,
-                         "refine_carried": carried is not None and best == cfg.C}
-
-    def _candidate_costs(self, model: LatentWorldModel, sub: Subproblem, heads: torch.Tensor,
-                         target: torch.Tensor) -> torch.Tensor:
-        """(C,) the refinement's cost of each candidate head (C, h, A) rolled out open loop in `model` from the real
-        history: the terminal cost against `target`, with refine_cost="total" the whole cost C~ of the rollout, with
-        "pose" the success test's margin between the probe's poses of the final latent and of `target`."""
-        cfg = self.config
-        z = rollout(model, sub.z_hist, sub.a_hist, heads, cfg.refine_precision)[..., : self.W]  # (C, h, W)
-        if cfg.refine_cost == "pose":
-            V = model.visual_dim
-            return pose_margin(self.probe, z[:, -1, :V], target[:V])
-        costs = goal_cost(z[:, -1], target)
-        if cfg.refine_cost == "total":
-            h = heads.shape[1]
-            costs = cfg.lambda_g * costs + cfg.lambda_r * heads.pow(2).sum((1, 2))
-            if cfg.video_loss and cfg.lambda_v > 0 and z.shape[1] > 1:
-                costs += cfg.lambda_v * video_cost(z[:, :-1], sub.video_target[: h - 1], cfg.alignment,
-                                                    cfg.robust_scale)
-        return costs
+                         "refine_horizon": h}

@@ -4,7 +4,7 @@ Fine-tunes that start from the same predictor on related data stay in one basin 
 mean of their weights often predicts better than each of them alone (Wortsman et al., 2022, "Model soups"). Unlike an ensemble it costs nothing at planning time: the average is one predictor of the same size.
 
 Only the predictor is averaged. The proprio readout (a linear map from the visual latent to the agent's position,
-used by GVP-WM's align_proprio only) is the first ingredient's: it reads the shared encoder's latent, and the
+which the planners do not use) is the first ingredient's: it reads the shared encoder's latent, and the
 ingredients' readouts differ only in which training frames each was fitted on. The encoder and decoder
 must be the same weights in every ingredient, since they define the latent space the predictors and the planner's
 goal and video latents live in; averaging two different encoders would give a latent space none of the predictors

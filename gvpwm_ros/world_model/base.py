@@ -2,9 +2,7 @@
 
 The latent of one frame is z = [visual part (visual_dim) | proprio part (latent_dim - visual_dim)]. Goals and video
 plans are images only (no proprioception), so goal and video costs use the visual part z[..., :visual_dim]; the
-dynamics constraints c_t = z_{t+1} - f(z_{t-H:t}, a_{t-H:t}) use the whole latent. Optionally a model reads the
-proprio position from the visual part (`readout_dim` entries, `proprio_position(z_visual)`), which GVP-WM's
-align_proprio compares too: the entries right after the visual part.
+dynamics constraints c_t = z_{t+1} - f(z_{t-H:t}, a_{t-H:t}) use the whole latent.
 
 Actions inside the model are normalised action chunks: one model step spans `frameskip` env steps and its action is
 their raw 2-D actions, normalised with the dataset statistics and concatenated (action_dim = 2 * frameskip).
