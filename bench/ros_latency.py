@@ -13,8 +13,8 @@ Push-T T = 25 task with the oracle plan and GVP-WM, records it, and reads the nu
 
     .venv/bin/python bench/ros_latency.py --checkpoint gvpwm_ros/checkpoints/pusht_wm.pt
     .venv/bin/python bench/ros_latency.py --random-model     # no checkpoint yet: the shipped architecture, random
-    .venv/bin/python bench/ros_latency.py --preset tuned --overrides '{"compile": true}' --prepare pusht:25 \
-        --runs lockstep,realtime --out results/bench/ros_latency_tuned_compiled.json
+    .venv/bin/python bench/ros_latency.py --preset tuned --prepare pusht:25 --runs lockstep,realtime \
+        --out results/bench/ros_latency.json     # the committed figures: the tuned preset, compiled
 
 --random-model builds WorldModel(WorldModelConfig()) (the shipped size: 16 keypoints, 512 x 4 predictor) with
 random weights: the timings are those of the real model, the actions meaningless. Writes results/bench/ros_latency.json

@@ -17,7 +17,7 @@ so their rows mix the intended edit with the encoder's error; the blur rows are 
 blurred frames show the expert's motion).
 
     python bench/video_latent_error.py --tasks 50 --out results/bench/video_latent_error.json \
-        --runs mb10=results/eval/runs/pusht_T25_gvpwm_mb10_tuned.jsonl
+        --runs mb10=RUN.jsonl    # optional: an eval run's records, to set each task's error beside its outcome
 """
 
 from __future__ import annotations

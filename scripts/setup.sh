@@ -2,7 +2,7 @@
 # Create and maintain the project's virtual environment (.venv):
 #   1. the venv itself (python3 -m venv),
 #   2. pinned dependencies (requirements.txt with constraints.txt),
-#   3. the wheel CMake include-path fix (see shared notes: ros2-on-pip.md),
+#   3. the wheel CMake include-path fix (see docs/ros2-on-pip.md),
 #   4. the gvpwm_msgs interface package (msg_defs/), built with plain cmake into the venv,
 #   5. the project itself, installed editable.
 # Each step is skipped when a stamp file holds the hash of what it was built from,

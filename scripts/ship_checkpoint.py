@@ -4,9 +4,9 @@
     .venv/bin/python scripts/ship_checkpoint.py --env pusht --run runs/pusht_v1 --eval results/wm/pusht_wm_eval.json \
         --probe results/wm/pusht_probe.pt --command "gvpwm data collect ..." --command "gvpwm train ..."
 
-A variant beside the default (`--name pusht_wm_dagger1_pose2`) is planned with via `--world-model` and keeps the default's
-probe when it shares its encoder (`gvpwm train --encoder-from`) or distils it (`gvpwm distill-encoder`): pass
-`--bench` figures instead of a wm-eval.
+Under another name (`--name`) a model ships beside the default, for `gvpwm eval run --world-model`; it keeps the
+default's probe when it shares its encoder (`gvpwm train --encoder-from`) or distils it (`gvpwm distill-encoder`):
+pass `--bench` figures instead of a wm-eval.
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ def collect_datasets(train: dict) -> dict:
     """The training run's dataset folders as manifest entries (their meta.json files must be on this machine)."""
     datasets = {}
     folders = train["config"]["data"]
-    folders = [folders] if isinstance(folders, str) else folders  # several training folders since session 10
+    folders = [folders] if isinstance(folders, str) else folders  # one training folder or several
     for key, folder in [("data" if i == 0 else f"data_{i}", f) for i, f in enumerate(folders)] + [
             ("val", train["config"]["val"])]:
         datasets[key] = dataset_entry(folder)
@@ -56,7 +56,7 @@ def main() -> None:
     p.add_argument("--eval", type=Path, help="wm-eval JSON of this checkpoint (required for the default)")
     p.add_argument("--probe", type=Path, help="probe saved by wm-eval --save-probe (required for the default)")
     p.add_argument("--bench", type=Path, action="append", default=[],
-                   help="benchmark JSON(s) to keep in the manifest (e.g. bench/predictor_loss.py output)")
+                   help="benchmark JSON(s) to keep in the manifest (a model without a wm-eval of its own)")
     p.add_argument("--command", action="append", default=[], help="a command that made it (repeat, in order)")
     args = p.parse_args()
 

@@ -4,7 +4,7 @@
     .venv/bin/python scripts/ship_idm.py --env pusht --checkpoint runs/pusht_idm/idm.pt --data data/pusht_train \
         --val data/pusht_val --command "gvpwm train-idm --env pusht ..."
 
-A variant beside the default (`--name pusht_idm_data1500`) is what `gvpwm eval run --idm` takes.
+Under another name (`--name`) a model ships beside the default, for `gvpwm eval run --idm`.
 
 The manifest holds what tests/test_shipped_models.py checks the shipped file against (its validation MSE on the
 normalised action chunks) and how to make it again.

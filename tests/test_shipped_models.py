@@ -2,6 +2,7 @@
 
 import hashlib
 import json
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -20,35 +21,32 @@ def fresh_expert_frames(env: str, episodes: int = 4, steps: int = 150) -> list[d
     return [rollout_episode(env, FRESH_SEEDS + i, steps, expert_fraction=1.0, resolution=64) for i in range(episodes)]
 
 
-def _same(model, base, part: str) -> bool:
-    return all(torch.equal(a, b) for a, b in zip(getattr(model, part).state_dict().values(),
-                                                 getattr(base, part).state_dict().values()))
+SHIPPED_WORLD_MODELS = ["pusht_wm", "wall_wm"]
+SHIPPED_IDMS = ["pusht_idm", "wall_idm"]
 
 
-@pytest.mark.parametrize("name", ["pusht_wm", "wall_wm", "pusht_wm_v2", "pusht_wm_v3", "pusht_wm_v4",
-                                  "pusht_wm_dagger1_pose2", "pusht_wm_h256",
-                                  "pusht_wm_h256_v4data", "pusht_wm_v4_blur"])
+def test_package_data_ships_exactly_the_shipped_models():
+    """pyproject.toml's package data names each shipped model (.pt and .json manifest, the probes .pt only) and no
+    other checkpoint, and every file it names is there."""
+    pyproject = tomllib.loads((CKPT.parent.parent / "pyproject.toml").read_text())
+    data = pyproject["tool"]["setuptools"]["package-data"]["gvpwm_ros"]
+    listed = {entry.removeprefix("checkpoints/") for entry in data if entry.startswith("checkpoints/")}
+    expected = {f"{n}{ext}" for n in SHIPPED_WORLD_MODELS + SHIPPED_IDMS for ext in (".pt", ".json")}
+    expected |= {f"{n.replace('_wm', '_probe')}.pt" for n in SHIPPED_WORLD_MODELS}
+    assert listed == expected
+    assert all((CKPT / name).is_file() for name in listed)
+
+
+@pytest.mark.parametrize("name", SHIPPED_WORLD_MODELS)
 def test_shipped_world_model_matches_its_manifest(name):
-    """Each shipped world model on fresh expert episodes, against its wm-eval figures. A distilled encoder (gvpwm
-    distill-encoder) keeps its teacher's predictor and decoder. A variant without a wm-eval of its own is held to
-    the figures of the model whose encoder it was trained on frozen: its manifest's `wm_eval_from` (default: the
-    env's default model)."""
+    """Each shipped world model on fresh expert episodes, against its manifest's wm-eval figures."""
     torch.set_num_threads(1)
     env = name.split("_")[0]
     manifest = json.loads((CKPT / f"{name}.json").read_text())
     path = CKPT / manifest["checkpoint"]
     assert hashlib.sha256(path.read_bytes()).hexdigest() == manifest["sha256"]
     model, _ = load_checkpoint(path)
-    if "blur_distill" in manifest:
-        teacher, _ = load_checkpoint(CKPT / Path(manifest["blur_distill"]["teacher"]).name)
-        assert _same(model, teacher, "predictor") and _same(model, teacher, "decoder")
-        assert not _same(model, teacher, "encoder")
-    if "wm_eval" not in manifest:  # held to the figures of the model it shares its encoder with, named explicitly
-        ref_name = manifest.get("wm_eval_from", f"{env}_wm")
-        reference = json.loads((CKPT / f"{ref_name}.json").read_text())
-        base, _ = load_checkpoint(CKPT / reference["checkpoint"])
-        assert _same(model, base, "encoder"), f"{name} is held to {ref_name}'s wm-eval but has another encoder"
-        manifest = {**manifest, "wm_eval": reference["wm_eval"]}
+    assert manifest["probe"] == f"{env}_probe.pt"
     probe = load_probe(CKPT / manifest["probe"])
     assert (CKPT / manifest["checkpoint"]).stat().st_size <= 20 * 1024 * 1024
     eps = fresh_expert_frames(env)
@@ -79,7 +77,7 @@ def test_shipped_world_model_matches_its_manifest(name):
         assert np.median(errors) <= 1.5 * stated + 2.0, (name, np.median(errors), stated)
 
 
-@pytest.mark.parametrize("name", ["pusht_idm", "wall_idm", "pusht_idm_data1500"])
+@pytest.mark.parametrize("name", SHIPPED_IDMS)
 def test_shipped_inverse_dynamics_model_matches_its_manifest(name):
     """UniPi's shipped IDMs: on fresh expert episodes their action chunks are as accurate as their manifests'
     validation figures say, and far better than predicting the mean action."""

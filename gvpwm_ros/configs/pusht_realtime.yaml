@@ -2,8 +2,8 @@
 # is held, commands more than stale_steps model steps old are dropped. GVP-WM with the tuned preset (which
 # compiles its gradient), oracle plan. prepare builds and compiles the planner before
 # planner_node subscribes to observations, so the episode starts after the compile (6-40 s). Its solve fits the
-# 0.5 s model step on these 2 cores: p50 0.23 s, p95 0.30 s (results/bench/ros_latency_tuned_compiled.md); eager
-# on the same host p50 0.40 s, p95 0.52 s (ros_latency_tuned_s20.md); the paper's settings take ~4 s a solve.
+# 0.5 s model step on these 2 cores: p50 0.23 s, p95 0.30 s (results/bench/ros_latency.md); eager (planner_overrides
+# {"compile": false}) p50 0.40 s, p95 0.52 s on the same host; the paper's settings take ~4 s a solve.
 nodes:
   sim_node:
     env: pusht

@@ -1,8 +1,8 @@
 """On-policy data: the trajectories a planner drives, as a dataset for the world model (one DAgger iteration).
 
 A planner exploits its world model, so it steers into states the scripted expert and explorer rarely visit, and there
-the model errs most (bench/model_error_on_runs.py measured twice the block error along GVP-WM's own trajectories as
-along the expert's). Rolling the planner out on *training* tasks and adding those episodes to the predictor's data
+the model errs most (its block error along GVP-WM's own trajectories was measured at twice that along the
+expert's). Rolling the planner out on *training* tasks and adding those episodes to the predictor's data
 (`gvpwm train --extra-data`) puts the training distribution where planning happens.
 
 Tasks are expert segments cut exactly like the evaluation task sets (data/tasks.py), from a seed range of their own
@@ -14,9 +14,9 @@ The folder is an ordinary dataset (data/dataset.py) whose episodes have kind "pl
 With `branches`, each episode also yields short episodes of kind "branch": in the last MPC steps, some of GVP-WM's
 sampling-refinement candidates are executed in the simulator from the episode's real state. The refinement picks the
 candidate its model costs lowest, so its best-ranked candidates are those whose outcomes the model gets most wrong in
-its own favour (bench/refine_candidates.py: with each candidate's real outcome encoded, the same cost would pick a
-success in 86 of 100 end states, the model's own rollouts in 63). Those pushes with their real outcomes are the data
-a predictor fine-tuned for planning needs (`gvpwm train --encoder-from M --predictor-from --extra-data DIR`).
+its own favour (with each candidate's real outcome encoded, the same cost would pick a success in 86 of 100 end
+states, with the model's own rollouts in 63). Those pushes with their real outcomes are the data a predictor
+fine-tuned for planning needs (`gvpwm train --encoder-from M --predictor-from --extra-data DIR`).
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Geometry of the Push-T block: its outline, its pose, and the published success and coverage tests.
 
 Kept apart from the simulator so that evaluation, the scripted expert and the tests can score poses without pymunk.
-Conventions follow the diffusion-policy Push-T (see ../shared/notes/reference-setups.md):
+Conventions follow the diffusion-policy Push-T (see docs/reference-setups.md):
 body coordinates with the bar at y in [0, 30] and the stem at y in [30, 120], scale 30;
 the pose (x, y, angle) is the pymunk body's origin and rotation, in arena units (512 x 512, y down in images).
 """

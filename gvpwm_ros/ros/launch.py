@@ -274,7 +274,7 @@ class Launch:
                 self.say(f"[launch] {', '.join(c.name for c in alive)} still running: {signal.Signals(sig).name}")
             for child in alive:
                 try:
-                    os.killpg(child.process.pid, sig)  # the child's own session: it and anything it started
+                    os.killpg(child.process.pid, sig)  # the child's own process group: it and anything it started
                 except ProcessLookupError:
                     pass
             deadline = time.monotonic() + wait

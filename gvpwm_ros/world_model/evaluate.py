@@ -1,7 +1,7 @@
 """`gvpwm wm-eval`: is the world model good enough to plan with? Judged by the state read back from its latents.
 
-Latent MSE alone misleads (../shared/notes/world-model-probe.md): a predictor can beat copy-last on MSE and still
-lose the block's pose. So a small probe, fitted on train-split frozen latents, reads the true state from
+Latent MSE alone misleads: a predictor can beat copy-last on MSE and still lose the block's pose. So a small probe,
+fitted on train-split frozen latents, reads the true state from
   - held-out frozen latents (does E_phi keep the pose?), and
   - the predictor's open-loop rollouts at 1, 5, 10 and 25 model steps (do imagined futures keep it?),
 next to the copy-the-last-latent baseline in the same units.

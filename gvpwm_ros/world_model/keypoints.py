@@ -2,8 +2,8 @@
 decoder (kept for pictures only) redraws the image from Gaussian blobs at those keypoints.
 
 Why keypoints: the predictor needs a compact latent (planning takes ~15,000 gradient steps through it per episode),
-and a 128-d conv bottleneck lost the block's pose (../shared/notes/world-model-probe.md) while keypoints keep the
-geometry explicit: a rigid push moves the block's keypoints rigidly, which a small MLP can learn.
+and a 128-d conv bottleneck lost the block's pose (a probe could not read it back from the latent) while keypoints
+keep the geometry explicit: a rigid push moves the block's keypoints rigidly, which a small MLP can learn.
 """
 
 from __future__ import annotations
