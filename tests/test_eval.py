@@ -30,8 +30,9 @@ def wm_path(tmp_path_factory):
 
 def test_two_task_end_to_end_eval_and_report(tmp_path, wm_path):
     spec = EvalSpec(env="pusht", horizon=25, method="gvpwm", source="oracle", n=2, world_model=wm_path,
-                    overrides=CHEAP)
+                    overrides={**CHEAP, "compile": False})  # the tuned preset (the default) compiles; not here
     path = run_eval(spec, tmp_path, workers=1, progress=False)
+    assert path == tmp_path / "val" / "runs" / "pusht_T25_gvpwm_oracle.jsonl"
     records = load_records(path)
     assert [r["task_id"] for r in records] == ["pusht_T25_2525000", "pusht_T25_2525001"] or len(records) == 2
     for r in records:
@@ -46,21 +47,21 @@ def test_two_task_end_to_end_eval_and_report(tmp_path, wm_path):
     assert len(load_records(path)) == 2
     run_eval(EvalSpec(env="pusht", horizon=25, method="mpc_cem", source="none", n=1, world_model=wm_path,
                       overrides={"samples": 16, "topk": 4, "iterations": 2}), tmp_path, workers=1, progress=False)
-    tuned = EvalSpec(env="pusht", horizon=25, method="gvpwm", source="oracle", n=1, world_model=wm_path,
-                     overrides={**CHEAP, "compile": False}, preset="tuned")  # the preset compiles; not here
-    assert tuned.name == "pusht_T25_gvpwm_oracle_tuned"
-    assert load_records(run_eval(tuned, tmp_path, workers=1, progress=False))[0]["preset"] == "tuned"
-    summary, report = write_report(tmp_path)
+    paper = EvalSpec(env="pusht", horizon=25, method="gvpwm", source="oracle", n=1, world_model=wm_path,
+                     overrides=CHEAP, preset="paper")
+    assert paper.name == "pusht_T25_gvpwm_oracle_paper"
+    assert load_records(run_eval(paper, tmp_path, workers=1, progress=False))[0]["preset"] == "paper"
+    summary, report = write_report(tmp_path / "val")
     rows = json.loads(summary.read_text())
     keys = {"env", "horizon", "method", "source", "episodes", "success", "plan_s_mean"}
     assert all(keys <= set(r) for r in rows) and {r["method"] for r in rows} == {"gvpwm", "mpc_cem"}
     text = report.read_text()
     assert "Table 1" in text and "GVP-WM (oracle)" in text and "(n=2)" in text
-    assert f"from {(tmp_path / 'runs').resolve()}/*.jsonl" in text  # where its rows came from
-    # The tuned preset is a row of its own, never pooled with the paper's configuration.
+    assert "results/eval/val/records.jsonl.gz" in text and "# Evaluation report: val tasks" in text
+    # The paper's configuration is a row of its own, never pooled with the tuned default.
     gvpwm = sorted((r.get("preset", "paper"), r["episodes"]) for r in rows if r["method"] == "gvpwm")
-    assert gvpwm == [("paper", 2), ("tuned", 1)] and "GVP-WM tuned (oracle)" in text
-    assert (tmp_path / "success_vs_horizon.png").exists()
+    assert gvpwm == [("paper", 1), ("tuned", 2)] and "GVP-WM paper (oracle)" in text
+    assert (tmp_path / "val" / "success_vs_horizon.png").exists()
     # Every row names the commits its episodes were made with.
     commit = code_version()["commit"]
     assert all(r["code_commits"] == ([commit[:10]] if commit else []) for r in rows)
@@ -70,10 +71,21 @@ def test_two_task_end_to_end_eval_and_report(tmp_path, wm_path):
     assert all(r["worker_gflops_median"] > 0 for r in rows) and "worker GFLOP/s" in text
     # Every rate carries its interval, and GVP-WM meets the baseline it was run beside task by task.
     assert all(0.0 <= r["success_ci95"][0] <= r["success"] <= r["success_ci95"][1] <= 1.0 for r in rows)
-    compared = json.loads((tmp_path / "comparisons.json").read_text())
+    compared = json.loads((tmp_path / "val" / "comparisons.json").read_text())
     pairs = {(p["a"], p["b"]): p for p in compared["paired_baselines"]}
     assert pairs[("pusht_T25_gvpwm_oracle", "pusht_T25_mpc_cem_none")]["tasks"] == 1
     assert "## Seeds pooled" in text and "## Paired comparisons on the same tasks" in text
+    # The committed table alone rebuilds the report byte for byte, and a resumed run redoes nothing it holds.
+    built = {p.name: p.read_bytes() for p in (tmp_path / "val").iterdir() if p.is_file()}
+    for working in (tmp_path / "val" / "runs").iterdir():
+        working.unlink()
+    write_report(tmp_path / "val")
+    assert {p.name: p.read_bytes() for p in (tmp_path / "val").iterdir() if p.is_file()} == built
+    run_eval(spec, tmp_path, workers=1, progress=False)
+    assert not load_records(path)  # both tasks are in the table: nothing new in the working file
+    from gvpwm_ros.eval.archive import load_archive
+
+    assert all("actions" not in r for run in load_archive(tmp_path / "val").values() for r in run.records)
 
 
 def test_a_compiled_gvpwm_run_says_it_was_compiled(tmp_path, wm_path):
@@ -82,7 +94,8 @@ def test_a_compiled_gvpwm_run_says_it_was_compiled(tmp_path, wm_path):
     (record,) = load_records(run_eval(spec, tmp_path, workers=1, progress=False))
     assert record["compiled"] is True and record["compile_s"] > 0  # the compile is outside plan_s, and told
     assert "compiled" not in load_records(run_eval(EvalSpec(env="pusht", horizon=25, method="gvpwm", n=1,
-                                                            world_model=wm_path, overrides=CHEAP), tmp_path,
+                                                            world_model=wm_path, overrides=CHEAP, preset="paper"),
+                                                   tmp_path,
                                                    workers=1, progress=False))[0]
 
 
@@ -134,10 +147,11 @@ def test_bad_settings_are_rejected(wm_path):
         EvalSpec(method="mpc_cem", source="oracle")
     with pytest.raises(ValueError, match="unknown preset 'best'"):
         EvalSpec(preset="best")
-    with pytest.raises(ValueError, match="presets apply to gvpwm only"):
-        EvalSpec(method="mpc_cem", source="none", preset="tuned")
-    with pytest.raises(ValueError, match="presets apply to gvpwm only"):
-        make_planner("mpc_cem", "pusht", 25, world_model=wm_path, preset="tuned")
+    assert EvalSpec(method="mpc_cem", source="none").preset == "paper"  # the baselines' one configuration
+    with pytest.raises(ValueError, match="unknown task split 'train'"):
+        EvalSpec(split="train")
+    with pytest.raises(ValueError, match="unknown GVP-WM preset"):
+        make_planner("mpc_cem", "pusht", 25, world_model=wm_path, preset="best")
     with pytest.raises(ValueError, match="unknown GVPWMConfig parameter"):
         make_planner("gvpwm", "pusht", 25, world_model=wm_path, overrides={"lambda_x": 1})
     with pytest.raises(FileNotFoundError, match="nope.pt"):
@@ -156,9 +170,9 @@ def test_report_table4_keeps_each_presets_ablations_apart():
                                                             "success_first_20": 0.8},
             row("no_refinement", 0.7, "tuned"), row("open_loop", 0.3, "tuned", source="mb10")]
     table4 = render_report(rows).split("## Table 4")[1].split("\n\n")[1].splitlines()[2:]
-    assert table4 == ["| no_refinement | 0.05 (n=20) |  |  |", "| GVP-WM | 0.10 (n=20) |  |  |",
-                      "| no_refinement tuned | 0.70 (n=20) |  |  |", "| open_loop tuned |  | 0.30 (n=20) |  |",
-                      "| GVP-WM tuned | 0.80 (n=20; 0.62 on n=50) |  |  |"]
+    assert table4 == ["| no_refinement | 0.70 (n=20) |  |  |", "| open_loop |  | 0.30 (n=20) |  |",
+                      "| GVP-WM | 0.80 (n=20; 0.62 on n=50) |  |  |",
+                      "| no_refinement paper | 0.05 (n=20) |  |  |", "| GVP-WM paper | 0.10 (n=20) |  |  |"]
 
 
 def test_report_table1_gives_the_rate_over_seeds_beside_the_untagged_run():
@@ -172,8 +186,8 @@ def test_report_table1_gives_the_rate_over_seeds_beside_the_untagged_run():
               {**pooled, "seeds": [1, 2], "success": 0.1},  # without the untagged run
               {**pooled, "overrides": {"lambda_v": 1.0}, "success": 0.2}]
     table1 = render_report(rows, pooled=[*others, pooled]).split("## Table 1")[1]
-    assert "| GVP-WM tuned (oracle) | 0.92 (0.88 over 3 seeds) |" in table1
-    assert "| GVP-WM tuned (oracle) | 0.92 |" in render_report(rows, pooled=others).split("## Table 1")[1]
+    assert "| GVP-WM (oracle) | 0.92 (0.88 over 3 seeds) |" in table1
+    assert "| GVP-WM (oracle) | 0.92 |" in render_report(rows, pooled=others).split("## Table 1")[1]
 
 
 def test_a_missing_checkpoint_fails_before_the_run_leaves_a_spec(tmp_path):
@@ -181,4 +195,4 @@ def test_a_missing_checkpoint_fails_before_the_run_leaves_a_spec(tmp_path):
                     world_model=str(tmp_path / "absent.pt"))
     with pytest.raises(FileNotFoundError):
         run_eval(spec, tmp_path, workers=1, progress=False)
-    assert not list((tmp_path / "runs").glob("*"))
+    assert not list((tmp_path / "val" / "runs").glob("*"))

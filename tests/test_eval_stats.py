@@ -66,7 +66,7 @@ def test_seeds_pool_and_runs_pair_on_the_same_tasks(tmp_path):
                model="idm0")
     _write_run(runs, "cem", {"method": "mpc_cem", "preset": None, "source": "none"}, [False, False],
                model="aaaa")
-    loaded = load_runs(runs)
+    loaded = load_runs(runs.parent)
     assert len(loaded) == 9
 
     pooled, again = pool_seeds(loaded)  # ordered by tag: "" first
@@ -103,7 +103,7 @@ def test_seeds_against_a_baseline_count_tasks_by_the_share_of_seeds_that_solved_
     _write_run(runs, "unipi", {"method": "unipi", "preset": None}, [False, True, True, False, True], model="idm0")
     _write_run(runs, "unipi_mb10", {"method": "unipi", "preset": None, "source": "mb10"}, [False] * 5,
                model="idm0")
-    [row] = seeds_against_baselines(load_runs(runs))
+    [row] = seeds_against_baselines(load_runs(runs.parent))
     assert (row["a"], row["b"], row["seeds"], row["tasks"]) == ("gvpwm", "unipi", [0, 1, 2], 5)
     assert (row["a_successes"], row["a_episodes"], row["b_successes"]) == (9, 15, 3)
     # Task 0: 1 > 0, ahead; task 1: 2/3 < 1 and task 2: 1/3 < 1, behind; task 3: 0 = 0 and task 4: 1 = 1, level.

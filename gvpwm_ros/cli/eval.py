@@ -35,36 +35,48 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     r.add_argument("--tag", default="", help="suffix naming a variant (kept out of the main tables)")
     r.add_argument("--workers", type=int, default=2)
     r.add_argument("--out", type=Path, default=Path("results/eval"))
-    p = sub.add_parser("report", help="summary.json, REPORT.md (with intervals and paired tests), "
-                                      "comparisons.json and plots from every run under --out")
+    p = sub.add_parser("report", help="fold a split's working runs into its table (OUT/SPLIT/records.jsonl.gz), then "
+                                      "write summary.json, REPORT.md (with intervals and paired tests), "
+                                      "comparisons.json and plots beside it from the table alone")
+    p.add_argument("--split", choices=("val", "test"), default="val")
     p.add_argument("--out", type=Path, default=Path("results/eval"))
     c = sub.add_parser("compare", help="run A against each run B on their shared tasks: successes, the tasks only "
                                        "one solved, McNemar's exact p")
-    c.add_argument("a", help="run A: a .jsonl file, or a run's name under --runs")
+    c.add_argument("a", help="run A: a .jsonl file, or a run's name in the split")
     c.add_argument("b", nargs="+", help="runs B, the same way")
-    c.add_argument("--runs", type=Path, default=Path("results/eval/runs"), help="folder of run names")
+    c.add_argument("--split", choices=("val", "test"), default="val", help="the split whose runs names refer to")
+    c.add_argument("--out", type=Path, default=Path("results/eval"))
     c.add_argument("--json", action="store_true", help="print one JSON object per pair instead of a table")
 
 
-def resolve_run(name: str, runs: Path) -> Path:
-    """A run's records file: the path itself, or RUNS/NAME.jsonl (the name as `gvpwm eval run` prints it)."""
-    for path in (Path(name), runs / name, runs / f"{name}.jsonl"):
-        if path.is_file():
-            return path
-    raise FileNotFoundError(f"no run {name!r}: neither a file nor {runs / (name + '.jsonl')}")
-
-
-def compare(a: str, bs: list[str], runs: Path) -> list[dict]:
-    """Run A against each run B, task by task (gvpwm_ros.eval.stats.paired_outcomes)."""
+def run_records(name: str, split_dir: Path) -> list[dict]:
+    """A run's records: a .jsonl file's, or those of the run of that name (as `gvpwm eval run` prints it) in the
+    split's table and working runs."""
+    from gvpwm_ros.eval.archive import merged
     from gvpwm_ros.eval.runner import load_records
+
+    stem = name[: -len(".jsonl")] if name.endswith(".jsonl") else name
+    working = split_dir / "runs" / f"{stem}.jsonl"
+    run = merged(split_dir).get(stem)
+    if Path(name).is_file():
+        records = load_records(Path(name))
+    elif run is not None:
+        records = run.records
+    elif working.is_file():  # a working file without its spec
+        records = load_records(working)
+    else:
+        raise FileNotFoundError(f"no run {name!r}: neither a file nor a run of {split_dir}")
+    if not records:
+        raise ValueError(f"run {name!r} holds no episode")
+    return records
+
+
+def compare(a: str, bs: list[str], split_dir: Path) -> list[dict]:
+    """Run A against each run B, task by task (gvpwm_ros.eval.stats.paired_outcomes)."""
     from gvpwm_ros.eval.stats import paired_outcomes
 
     def outcomes(name: str) -> dict[str, bool]:
-        path = resolve_run(name, runs)
-        records = load_records(path)
-        if not records:
-            raise ValueError(f"{path} holds no episode")
-        return {r["task_id"]: bool(r["success"]) for r in records}
+        return {r["task_id"]: bool(r["success"]) for r in run_records(name, split_dir)}
 
     first = outcomes(a)
     rows = []
@@ -92,7 +104,7 @@ def parse_overrides(pairs: list[str]) -> dict:
 
 def main(args: argparse.Namespace) -> int:
     if args.action == "compare":
-        rows = compare(args.a, args.b, args.runs)
+        rows = compare(args.a, args.b, args.out / args.split)
         if args.json:
             for row in rows:
                 print(json.dumps(row))
@@ -107,18 +119,18 @@ def main(args: argparse.Namespace) -> int:
     if args.action == "report":
         from gvpwm_ros.eval.report import write_report
 
-        summary, report = write_report(args.out)
+        summary, report = write_report(args.out / args.split)
         print(report.read_text())
         print(f"wrote {summary}, {report} and {summary.with_name('comparisons.json')}")
         return 0
-    from gvpwm_ros.eval.runner import EvalSpec, load_records, run_eval
+    from gvpwm_ros.eval.runner import EvalSpec, run_eval, task_ids
 
     spec = EvalSpec(env=args.env, horizon=args.horizon, method=args.method, source=args.source,
                     severity=args.severity, ablation=args.ablation, n=args.n, world_model=args.world_model,
                     idm=args.idm, overrides=parse_overrides(args.set), tag=args.tag, preset=args.preset,
                     split=args.split)
     path = run_eval(spec, args.out, workers=args.workers)
-    records = load_records(path)
+    records = [r for r in run_records(spec.name, args.out / args.split) if r["task_id"] in task_ids(spec)]
     wins = sum(r["success"] for r in records)
     plan = sum(r["plan_s"] for r in records) / len(records)
     print(f"{spec.name}: success {wins}/{len(records)} = {wins / len(records):.2f}, planning {plan:.1f} s/episode")

@@ -2,7 +2,7 @@
 
 Seeds pooled: runs of one configuration (setting, preset, ablation, checkpoint, overrides) on the same tasks that
 differ only in the planner seed, and whose tags say they belong together: TAG with TAG_seed1, TAG_seed2, ... (the
-untagged run with seed1, seed2, ...), as COMMANDS.md names them. The tag keeps apart two runs of one seed that
+untagged run with seed1, seed2, ...), as docs/reproduce.md names them. The tag keeps apart two runs of one seed that
 the code between them changed (a new summation order acts as a new seed).
 
 Paired: GVP-WM against each baseline on the same tasks (the issue's targets compare them), and a world-model
@@ -27,7 +27,7 @@ BASELINES = ("unipi", "mpc_cem", "mpc_gd")
 
 @dataclass(frozen=True)
 class Run:
-    """One run of results/eval/runs: its spec (the command's settings) and its episode records."""
+    """One run of a split (results/eval/<split>): its spec (the command's settings) and its episode records."""
 
     name: str
     spec: dict
@@ -59,15 +59,11 @@ class Run:
                 s.get("preset"), json.dumps(overrides, sort_keys=True))
 
 
-def load_runs(runs_dir: Path) -> list[Run]:
-    """Every run with both its records and its spec (a run without a spec cannot say its overrides)."""
-    runs = []
-    for path in sorted(Path(runs_dir).glob("*.jsonl")):
-        spec_path = path.with_name(path.name[: -len(".jsonl")] + ".spec.json")
-        records = load_records(path)
-        if records and spec_path.exists():
-            runs.append(Run(path.name[: -len(".jsonl")], json.loads(spec_path.read_text()), tuple(records)))
-    return runs
+def load_runs(split_dir: Path) -> list[Run]:
+    """Every run of a split (its committed table with the working runs over it, gvpwm_ros.eval.archive)."""
+    from gvpwm_ros.eval.archive import merged
+
+    return [Run(r.name, r.spec, tuple(r.records)) for r in merged(split_dir).values()]
 
 
 def _preset(run: Run) -> str:

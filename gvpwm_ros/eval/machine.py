@@ -1,11 +1,11 @@
 """How fast this machine does the planner's arithmetic while a run is going, stamped on every eval record.
 
 Planning seconds compare only between runs made at the same machine speed. On these shared 2-core machines the
-hypervisor can take a third of the CPU time ("steal"). Session 14 measured one predictor-sized matrix product,
+hypervisor can take a third of the CPU time ("steal"). One measurement of a predictor-sized matrix product
 one thread, at 89 GFLOP/s alone but 49 GFLOP/s in each of two processes side by side. Each of those processes
 would be planning at about half the usual speed. So each eval worker times that product when it starts, next to
 the other workers doing the same. It also reads, from /proc/stat, the share of the CPU time the host took away
-meanwhile. Steal comes and goes within a run (0 to 22 % in consecutive 10-second windows, session 14), so the
+meanwhile. Steal comes and goes within a run (0 to 22 % in consecutive 10-second windows on one host), so the
 runner also records each episode's steal share. A plan_s figure can then be read against the speed it was
 measured at.
 """

@@ -1,4 +1,7 @@
-"""`gvpwm eval report`: every run's episodes -> results/eval/summary.json and REPORT.md (the paper's tables, plots).
+"""`gvpwm eval report`: a split's runs -> results/eval/<split>/summary.json and REPORT.md (the paper's tables, plots).
+
+The runs are the split's committed table (gvpwm_ros/eval/archive.py) with the working runs folded in; everything
+written is made from the table alone, so it rebuilds byte for byte from a fresh clone.
 
 Table 1: success by method and video source over Push-T T 25/50/80 and Wall T 25/50. Table 2: planning time per
 episode. Table 3: motion blur (MB-3/5/10) and the synthetic failure modes at Push-T T=25. Table 4: the Appendix B
@@ -16,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from gvpwm_ros.eval import compare
-from gvpwm_ros.eval.runner import RESULTS_DIR, load_records
+from gvpwm_ros.eval.archive import ARCHIVE, fold
 from gvpwm_ros.eval.stats import wilson_interval
 
 SETTINGS = [("pusht", 25), ("pusht", 50), ("pusht", 80), ("wall", 25), ("wall", 50)]
@@ -26,11 +29,11 @@ FIRST = 20
 SOURCE_ORDER = ["none", "oracle", "mb3", "mb5", "mb10", "teleport", "bilocation", "morph", "rigid_violation"]
 
 
-def summarise(out_dir: Path = RESULTS_DIR) -> list[dict]:
+def summarise(runs: list[compare.Run]) -> list[dict]:
     """Flat rows {env, horizon, method, source, episodes, success, plan_s_mean} (+ severity, tag, extra figures)."""
     groups: dict[tuple, list[dict]] = defaultdict(list)
-    for path in sorted((Path(out_dir) / "runs").glob("*.jsonl")):
-        for r in load_records(path):
+    for run in sorted(runs, key=lambda r: r.name):
+        for r in run.records:
             key = (r["env"], r["horizon"], r["method"], r["source"], r.get("severity"), r.get("tag", ""),
                    _preset(r))
             groups[key].append(r)
@@ -89,9 +92,12 @@ def _preset(r: dict) -> str:
 
 
 def _display(method: str, preset: str = "paper") -> str:
-    """A method's name in the tables; GVP-WM's tuned preset (planning.config.tuned_config) is its own row."""
+    """A method's name in the tables. GVP-WM runs on its default, the tuned preset (planning.config.tuned_config);
+    GVP-WM on the paper's Appendix C values is its own row, "GVP-WM paper"."""
     name = METHOD_NAMES.get(method, method)
-    return name if preset == "paper" else f"{name} {preset}"
+    if method in ("mpc_cem", "mpc_gd", "unipi"):
+        return name
+    return name if preset == "tuned" else f"{name} {preset}"
 
 
 def _table(header: list[str], body: list[list[str]]) -> str:
@@ -108,14 +114,17 @@ def _with_seeds(cell: str, pooled: list[dict], **match) -> str:
     return f"{cell} ({hits[0]['success']:.2f} over {len(hits[0]['seeds'])} seeds)" if cell and hits else cell
 
 
-def render_report(rows: list[dict], runs_dir: str = "results/eval/runs", pooled: list[dict] | None = None) -> str:
-    """The report's markdown; `runs_dir` is where its rows were read (an archive's report says so); `pooled`
-    (compare.pool_seeds' rows) adds the rate over planner seeds to Table 1's cells that have them."""
+def render_report(rows: list[dict], split: str = "val", pooled: list[dict] | None = None) -> str:
+    """The report's markdown for one task split; `pooled` (compare.pool_seeds' rows) adds the rate over planner
+    seeds to Table 1's cells that have them."""
     cols = [f"{'Push-T' if e == 'pusht' else 'Wall'} T={t}" for e, t in SETTINGS]
-    out = ["# Evaluation report", "",
-           "Success on the fixed task sets (50 tasks per setting unless n= says otherwise), same world model for every "
-           "world-model planner outside the tagged variants (the code-versions table names each run's checkpoint). "
-           f"Made by `gvpwm eval report` from {runs_dir}/*.jsonl. In Tables 3 and 4, where "
+    use = ("the validation split: every choice of preset, model or option is made here" if split == "val" else
+           "the test split: for reporting only, never for a choice")
+    out = [f"# Evaluation report: {split} tasks", "",
+           f"Success on the {split} task sets (gvpwm_ros/tasksets/{split}; {use}), 50 tasks per setting unless n= "
+           "says otherwise, same world model for every world-model planner outside the tagged variants (the "
+           "code-versions table names each run's checkpoint). GVP-WM is the tuned preset unless marked paper. "
+           f"Made by `gvpwm eval report --split {split}` from results/eval/{split}/{ARCHIVE}. In Tables 3 and 4, where "
            f"shorter runs used a set's first {FIRST} tasks, a cell \"a (n={FIRST}; b on n=50)\" gives a longer run's "
            f"success a on those {FIRST} tasks and b on all of its own. In Table 1, \"a (b over k seeds)\" is the "
            "untagged run's success a and the rate b pooled over it and its k - 1 seedK runs.", "",
@@ -124,7 +133,7 @@ def render_report(rows: list[dict], runs_dir: str = "results/eval/runs", pooled:
     for method in ("mpc_cem", "mpc_gd"):
         body.append([METHOD_NAMES[method]] + [_cell(rows, env=e, horizon=t, method=method, source="none")
                                               for e, t in SETTINGS])
-    for method, preset in (("unipi", "paper"), ("gvpwm", "paper"), ("gvpwm", "tuned")):
+    for method, preset in (("unipi", "paper"), ("gvpwm", "tuned"), ("gvpwm", "paper")):
         for source in ("oracle", "mb10", "teleport", "bilocation", "morph", "rigid_violation"):
             cells = [_with_seeds(_cell(rows, env=e, horizon=t, method=method, source=source, preset=preset),
                                  pooled or [], env=e, horizon=t, method=method, source=source, preset=preset)
@@ -134,7 +143,7 @@ def render_report(rows: list[dict], runs_dir: str = "results/eval/runs", pooled:
     out += [_table(["Method"] + cols, body), "", "## Table 2: planning time per episode (s, these 2 CPU cores)", ""]
     body = []
     for method, source, preset in (("mpc_cem", "none", "paper"), ("mpc_gd", "none", "paper"),
-                                   ("gvpwm", "oracle", "paper"), ("gvpwm", "oracle", "tuned"),
+                                   ("gvpwm", "oracle", "tuned"), ("gvpwm", "oracle", "paper"),
                                    ("unipi", "oracle", "paper")):
         body.append([_display(method, preset)] + [_cell(rows, "plan_s_mean", env=e, horizon=t, method=method,
                                                         source=source, preset=preset) for e, t in SETTINGS])
@@ -142,11 +151,11 @@ def render_report(rows: list[dict], runs_dir: str = "results/eval/runs", pooled:
     sources = [s for s in SOURCE_ORDER if s != "none"]
     body = [[_display(m, p)] + [_cell(rows, env="pusht", horizon=25, method=m, source=s, preset=p, first=True)
                                  for s in sources]
-            for m, p in (("gvpwm", "paper"), ("gvpwm", "tuned"), ("unipi", "paper"))]
+            for m, p in (("gvpwm", "tuned"), ("gvpwm", "paper"), ("unipi", "paper"))]
     out += [_table(["Method"] + sources, body), "", "## Table 4: ablations of GVP-WM, Push-T T=25", ""]
     ablations = sorted({r["method"] for r in rows if r["method"] not in METHOD_NAMES})
     body = []
-    for preset in ("paper", "tuned"):  # each preset's ablations next to the preset itself
+    for preset in ("tuned", "paper"):  # each preset's ablations next to the preset itself
         for method in (*ablations, "gvpwm"):
             cells = [_cell(rows, env="pusht", horizon=25, method=method, source=s, preset=preset, first=True)
                      for s in ("oracle", "mb10", "none")]
@@ -166,14 +175,14 @@ def render_report(rows: list[dict], runs_dir: str = "results/eval/runs", pooled:
     stamped = [r for r in rows if r.get("code_commits")]
     if stamped:
         out += ["## Code versions", "",
-                "The commit each run's episodes were made with (runs from before records were stamped carry none; "
-                "results/eval/COMMANDS.md says which code made them). Episodes made with uncommitted changes in "
+                "The commit each run's episodes were made with (runs from before records were stamped carry none). "
+                "Episodes made with uncommitted changes in "
                 "gvpwm_ros/ are counted: such a run may not reproduce from its commit. The checkpoint column names the "
                 "checkpoint the planner loaded (runs from before checkpoints were stamped carry none). The last "
                 "two columns are the median speed of the run's workers at their start (gvpwm_ros/eval/machine.py: "
                 "a one-thread 500 x 512 x 512 product; 49 to 124 GFLOP/s seen here) and the "
-                "mean share of the CPU time the host took (steal) during its episodes; runs from before session "
-                "14 carry neither. Planning times compare only between runs at similar speeds and steal.", ""]
+                "mean share of the CPU time the host took (steal) during its episodes; the oldest runs carry "
+                "neither. Planning times compare only between runs at similar speeds and steal.", ""]
         body = [[r["env"], str(r["horizon"]), _display(r["method"], _preset(r)), r["source"],
                  str(r.get("severity", "")), r.get("tag", ""), str(r["episodes"]), ", ".join(r["code_commits"]),
                  str(r.get("episodes_uncommitted_code", 0)), ", ".join(r["models"]),
@@ -265,7 +274,7 @@ def plot_report(rows: list[dict], out_dir: Path) -> list[Path]:
     plain = [r for r in rows if not r.get("tag") and "severity" not in r]
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
     for ax, env in zip(axes, ("pusht", "wall")):
-        for method, source, preset in (("gvpwm", "oracle", "paper"), ("gvpwm", "oracle", "tuned"),
+        for method, source, preset in (("gvpwm", "oracle", "tuned"), ("gvpwm", "oracle", "paper"),
                                        ("mpc_cem", "none", "paper"), ("mpc_gd", "none", "paper"),
                                        ("unipi", "oracle", "paper")):
             pts = sorted((r["horizon"], r["success"]) for r in plain if r["env"] == env and r["method"] == method
@@ -281,7 +290,7 @@ def plot_report(rows: list[dict], out_dir: Path) -> list[Path]:
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(5, 3.6))
-    for method, preset in (("gvpwm", "paper"), ("gvpwm", "tuned"), ("unipi", "paper")):
+    for method, preset in (("gvpwm", "tuned"), ("gvpwm", "paper"), ("unipi", "paper")):
         pts = [(k, r["success"]) for k, s in ((0, "oracle"), (3, "mb3"), (5, "mb5"), (10, "mb10")) for r in plain
                if r["env"] == "pusht" and r["horizon"] == 25 and r["method"] == method and r["source"] == s
                and _preset(r) == preset]
@@ -342,9 +351,8 @@ def plot_intervals(pooled: list[dict], out_dir: Path) -> list[Path]:
     return [path]
 
 
-def comparisons(out_dir: Path = RESULTS_DIR) -> dict:
-    """Seeds pooled and the paired tests over out_dir/runs (gvpwm_ros/eval/compare.py)."""
-    runs = compare.load_runs(Path(out_dir) / "runs")
+def comparisons(runs: list[compare.Run]) -> dict:
+    """Seeds pooled and the paired tests over a split's runs (gvpwm_ros/eval/compare.py)."""
     defaults = compare.default_checkpoints({r.spec["env"] for r in runs})
     return {"seeds_pooled": compare.pool_seeds(runs), "paired_baselines": compare.paired_against_baselines(runs),
             "seeds_against_baselines": compare.seeds_against_baselines(runs),
@@ -352,25 +360,24 @@ def comparisons(out_dir: Path = RESULTS_DIR) -> dict:
             "default_world_models": defaults}
 
 
-def write_report(out_dir: Path = RESULTS_DIR) -> tuple[Path, Path]:
-    out_dir = Path(out_dir)
-    rows = summarise(out_dir)
+def write_report(split_dir: Path) -> tuple[Path, Path]:
+    """Fold the split's working runs into its table, then write summary.json, comparisons.json, REPORT.md and the
+    plots beside it from the table alone."""
+    split_dir = Path(split_dir)
+    runs = [compare.Run(r.name, r.spec, tuple(r.records)) for r in fold(split_dir).values()]
+    rows = summarise(runs)
     if not rows:
-        raise FileNotFoundError(f"no runs under {out_dir / 'runs'}: run `gvpwm eval run` first")
-    summary = out_dir / "summary.json"
-    summary.write_text(json.dumps(rows, indent=1))
-    report = out_dir / "REPORT.md"
-    compared = comparisons(out_dir)
-    (out_dir / "comparisons.json").write_text(json.dumps(compared, indent=1))
-    figures = plot_report(rows, out_dir) + plot_intervals(compared["seeds_pooled"], out_dir)
-    runs_dir = out_dir.resolve() / "runs"
-    try:
-        shown = str(runs_dir.relative_to(Path.cwd().resolve()))
-    except ValueError:  # outside the working directory: the absolute path
-        shown = str(runs_dir)
+        raise FileNotFoundError(f"no runs under {split_dir}: run `gvpwm eval run --split {split_dir.name}` first")
+    summary = split_dir / "summary.json"
+    summary.write_text(json.dumps(rows, indent=1) + "\n")
+    report = split_dir / "REPORT.md"
+    compared = comparisons(runs)
+    (split_dir / "comparisons.json").write_text(json.dumps(compared, indent=1) + "\n")
+    figures = plot_report(rows, split_dir) + plot_intervals(compared["seeds_pooled"], split_dir)
     uncertainty = render_comparisons(compared["seeds_pooled"], compared["paired_baselines"],
                                      compared["paired_world_models"], compared["seeds_against_baselines"])
     plots = "\n".join(f"![{p.stem}]({p.name})" for p in figures)
-    text = render_report(rows, shown, compared["seeds_pooled"]) + "\n" + uncertainty + "\n## Plots\n\n" + plots + "\n"
+    text = (render_report(rows, split_dir.name, compared["seeds_pooled"]) + "\n" + uncertainty + "\n## Plots\n\n"
+            + plots + "\n")
     report.write_text(text)
     return summary, report

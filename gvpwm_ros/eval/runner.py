@@ -173,16 +173,18 @@ def run_eval(spec: EvalSpec, out_dir: Path = RESULTS_DIR, workers: int = 2, prog
         raise ValueError(f"n must be in [1, {len(tasks)}], got {spec.n}")
     path = Path(out_dir) / spec.split / "runs" / f"{spec.name}.jsonl"
     path.parent.mkdir(parents=True, exist_ok=True)
-    done = set()
+    from gvpwm_ros.eval.archive import archived_tasks
+
+    # Finished episodes: the split's committed table's and the working file's (the working one wins).
+    finished = {r["task_id"]: r for r in archived_tasks(path.parent.parent, spec.name)}
     if path.exists():
-        for line in path.read_text().splitlines():
-            if line.strip():
-                done.add(json.loads(line)["task_id"])
-    todo = [t.task_id for t in tasks[: spec.n] if t.task_id not in done]
+        finished.update({r["task_id"]: r for r in load_records(path)})
+    wanted = [t.task_id for t in tasks[: spec.n]]
+    todo = [t for t in wanted if t not in finished]
     code, models = code_version(), model_version(spec)  # a missing checkpoint fails here, before the spec is written
     (path.with_suffix(".spec.json")).write_text(json.dumps(asdict(spec), indent=1))
     bar = tqdm(total=spec.n, initial=spec.n - len(todo), desc=spec.name, unit="ep", disable=not progress)
-    wins = sum(json.loads(x)["success"] for x in path.read_text().splitlines() if x.strip()) if done else 0
+    wins = sum(bool(finished[t]["success"]) for t in wanted if t in finished)
     with path.open("a") as f, ExitStack() as stack:
         if workers > 1 and len(todo) > 1:
             pool = stack.enter_context(get_context("spawn").Pool(workers, initializer=_init_worker,
@@ -199,6 +201,13 @@ def run_eval(spec: EvalSpec, out_dir: Path = RESULTS_DIR, workers: int = 2, prog
             bar.set_postfix(success=f"{wins}/{bar.n}")
     bar.close()
     return path
+
+
+def task_ids(spec: EvalSpec) -> set[str]:
+    """The ids of the tasks a setting runs: the first n of its split's set."""
+    from gvpwm_ros.data.tasks import load_taskset
+
+    return {t.task_id for t in load_taskset(spec.env, spec.horizon, verify=0, split=spec.split)[0][: spec.n]}
 
 
 def load_records(path: Path) -> list[dict]:
