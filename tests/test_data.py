@@ -8,7 +8,8 @@ import pytest
 from gvpwm_ros.data.collect import SPLIT_SEED_BASE, CollectConfig, collect, rollout_episode
 from gvpwm_ros.data.dataset import load_dataset
 from gvpwm_ros.data.pusht_policies import PushTExpert, PushTExplorer
-from gvpwm_ros.data.tasks import (SHIPPED, TASK_SEED_BASE, block_motion, load_taskset, make_taskset, save_taskset)
+from gvpwm_ros.data.tasks import (SHIPPED, TASK_SEED_BASE, TASK_SPLITS, block_motion, expert_segment, load_taskset,
+                                  make_taskset, save_taskset)
 from gvpwm_ros.envs import make, pusht_geometry as geo
 
 
@@ -132,9 +133,10 @@ def test_taskset_round_trip(tmp_path):
     assert np.array_equal(frames[-1], loaded[0].goal_image(32))
 
 
+@pytest.mark.parametrize("split", ["val", "test"])
 @pytest.mark.parametrize("env,horizon", [(e, t) for e, ts in SHIPPED.items() for t in ts])
-def test_shipped_tasksets(env, horizon):
-    tasks, meta = load_taskset(env, horizon, verify=2)  # replays two tasks: the physics here matches
+def test_shipped_tasksets(env, horizon, split):
+    tasks, meta = load_taskset(env, horizon, verify=2, split=split)  # replays two: the physics here matches
     assert len(tasks) == 50 and meta["horizon"] == horizon
     assert len({t.task_id for t in tasks}) == 50
     for t in tasks:
@@ -151,6 +153,23 @@ def test_shipped_tasksets(env, horizon):
 def test_shipped_tasksets_come_from_the_test_seed_range():
     tasks, _ = load_taskset("pusht", 25, verify=0)
     assert all(TASK_SEED_BASE <= t.seed < SPLIT_SEED_BASE["test"] + 1_000_000 for t in tasks)
+
+
+@pytest.mark.parametrize("env,horizon", [(e, t) for e, ts in SHIPPED.items() for t in ts])
+def test_validation_and_test_sets_share_no_seed_and_test_is_the_generators_own(env, horizon):
+    val, _ = load_taskset(env, horizon, verify=0, split="val")
+    test, meta = load_taskset(env, horizon, verify=0, split="test")
+    assert meta["split"] == "test" and not {t.seed for t in val} & {t.seed for t in test}
+    first = TASK_SPLITS["test"] + 1000 * horizon
+    assert all(first <= t.seed < first + 1000 for t in test) and all(t.seed < first for t in val)
+    # The test set is the generator's first suitable segments from its seed range, as the validation set is.
+    assert expert_segment(env, horizon, 5, test[0].seed).task_id == test[0].task_id
+    assert all(expert_segment(env, horizon, 5, s) is None for s in range(first, test[0].seed))
+
+
+def test_an_unknown_split_is_a_clear_error():
+    with pytest.raises(ValueError, match="unknown task split 'train'"):
+        load_taskset("pusht", 25, split="train")
 
 
 def test_missing_taskset_is_a_clear_error(tmp_path):

@@ -209,6 +209,11 @@ def test_lockstep_episode_matches_the_in_process_evaluation(assets, ros_env, tmp
     summary = result["episodes"][0]
     assert summary["success"] == reference["success"] and summary["steps_executed"] == HORIZON
     assert Path(summary["plot"]).stat().st_size > 0 and Path(summary["video"]).stat().st_size > 0
+    import cv2
+
+    strip = cv2.imread(summary["strip"])  # the still: plan above execution at 6 steps, then the goal outlined
+    assert strip is not None and strip.shape[0] == 2 * 2 * 64 and strip.shape[1] > 7 * 2 * 64
+    assert tuple(strip[-1, -1]) == (30, 30, 220)  # the goal's red outline (BGR) in the bottom-right corner
     print(f"lockstep episode via gvpwm launch: {launch_s:.1f} s; latency p50 {summary['latency_s'].get('p50')}")
 
 

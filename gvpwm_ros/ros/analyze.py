@@ -64,6 +64,7 @@ class EpisodeRecord:
     observations: dict[int, np.ndarray] = field(default_factory=dict)  # step -> first image of that step
     observation_stamps: dict[int, int] = field(default_factory=dict)
     plan: np.ndarray | None = None  # (T + 1, R, R, 3) aligned video plan
+    goal: np.ndarray | None = None  # (R, R, 3) the task's goal image
     commands: int = 0  # action commands seen (including stale and re-sent ones)
 
     @property
@@ -78,7 +79,8 @@ def episodes(topics: dict[str, list]) -> list[EpisodeRecord]:
     from gvpwm_ros.video.align import temporal_align
 
     starts = [(t, m) for t, m in topics.get("task", [])]
-    records = [EpisodeRecord(m.task_id, m.env, int(m.horizon), int(m.frameskip)) for _, m in starts]
+    records = [EpisodeRecord(m.task_id, m.env, int(m.horizon), int(m.frameskip),
+                             goal=image_array(m.goal_image) if len(m.goal_image.data) else None) for _, m in starts]
     bounds = [t for t, _ in starts] + [2**63]
 
     def owner(t: int, task_id: str) -> EpisodeRecord | None:
@@ -190,6 +192,26 @@ def episode_video(rec: EpisodeRecord, scale: int = 4) -> np.ndarray | None:
     return frames.repeat(scale, axis=1).repeat(scale, axis=2)
 
 
+def episode_strip(rec: EpisodeRecord, columns: int = 6, scale: int = 2) -> np.ndarray | None:
+    """A still of the episode, (2R + gap, W, 3) uint8: the video plan above and the execution below at `columns`
+    evenly spaced steps, and the goal image at the right, outlined in red (the picture docs/demo.png is)."""
+    frames = episode_video(rec, scale=1)
+    if frames is None:
+        return None
+    r = rec.plan.shape[1]
+    steps = np.linspace(0, rec.horizon, columns).round().astype(int)
+    gap = np.full((2 * r, max(2, r // 16), 3), 255, np.uint8)
+    tiles = []
+    for i in steps:
+        tiles += [frames[i], gap]
+    if rec.goal is not None and rec.goal.shape == rec.plan.shape[1:]:
+        goal = rec.goal.copy()
+        goal[:1], goal[-1:], goal[:, :1], goal[:, -1:] = (220, 30, 30), (220, 30, 30), (220, 30, 30), (220, 30, 30)
+        tiles += [gap, np.concatenate([np.full_like(goal, 255), goal])]
+    strip = np.concatenate(tiles, axis=1)
+    return strip.repeat(scale, axis=0).repeat(scale, axis=1)
+
+
 def plot_episode(summary: dict, path: Path) -> None:
     import matplotlib
 
@@ -225,7 +247,8 @@ def describe(summary: dict) -> str:
 
 
 def analyze(bag: str | Path, out: str | Path | None = None, video: bool = True, plots: bool = True) -> dict:
-    """Write analysis.json, a PNG per episode and an MP4 per episode into ``out``; return the summary."""
+    """Write analysis.json, per episode a plot and a still (PNG) and a video (MP4), into ``out``; return the
+    summary."""
     from gvpwm_ros.video.io import write_video
 
     bag = Path(bag)
@@ -243,6 +266,11 @@ def analyze(bag: str | Path, out: str | Path | None = None, video: bool = True, 
         frames = episode_video(rec) if video else None
         if frames is not None:
             summary["video"] = str(write_video(frames, out / f"{stem}.mp4", fps=2.0))
+            if plots and (strip := episode_strip(rec)) is not None:
+                import cv2
+
+                cv2.imwrite(str(out / f"{stem}_strip.png"), cv2.cvtColor(strip, cv2.COLOR_RGB2BGR))
+                summary["strip"] = str(out / f"{stem}_strip.png")
         summaries.append(summary)
     result = {"bag": str(bag), "episodes": summaries,
               "success_rate": float(np.mean([s["success"] for s in summaries])) if summaries else None}
