@@ -214,6 +214,21 @@ def test_lockstep_episode_matches_the_in_process_evaluation(assets, ros_env, tmp
     strip = cv2.imread(summary["strip"])  # the still: plan above execution at 6 steps, then the goal outlined
     assert strip is not None and strip.shape[0] == 2 * 2 * 64 and strip.shape[1] > 7 * 2 * 64
     assert tuple(strip[-1, -1]) == (30, 30, 220)  # the goal's red outline (BGR) in the bottom-right corner
+    import av
+
+    from gvpwm_ros.video.io import video_info
+
+    info = video_info(summary["video"])  # browser-playable H.264; one frame per model step; 4x: two labelled rows
+    width, height = 4 * 64 + 8 + 4 * 64, 2 * (32 + 4 * 64)  # (plan, execution) | goal; a 32-pixel label band each
+    assert (info["codec"], info["pix_fmt"], info["frames"]) == ("h264", "yuv420p", HORIZON + 1)
+    assert (info["width"], info["height"]) == (width, height) and info["fps"] == pytest.approx(2.0)
+    with av.open(summary["video"]) as container:
+        decoded = [f.to_ndarray(format="rgb24").astype(int) for f in container.decode(video=0)]
+    first, last = decoded[0], decoded[-1]
+    r, g, b = last[-2, -2]  # the goal, outlined in red, beside the execution row (bottom right)
+    assert r > 180 and g < 80 and b < 80, last[-2, -2]
+    assert last[:32, :120].min() < 100 and last[288:320, :120].min() < 100  # the "plan" and "execution" labels
+    assert last[:32, -120:].min() < 100 and np.abs(last[:32, -120:] - first[:32, -120:]).max() > 100  # step counter
     print(f"lockstep episode via gvpwm launch: {launch_s:.1f} s; latency p50 {summary['latency_s'].get('p50')}")
 
 

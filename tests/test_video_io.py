@@ -1,11 +1,13 @@
-"""Importing generated videos (MP4, NPZ, PNG folders) as plans, and exporting the generator's inputs."""
+"""Importing generated videos (MP4, NPZ, PNG folders) as plans, exporting the generator's inputs, and writing
+browser-playable MP4 (H.264, yuv420p, +faststart)."""
 
 import cv2
 import numpy as np
 import pytest
 
 from gvpwm_ros.video.align import crop_from_aspect, pad_to_aspect
-from gvpwm_ros.video.io import export_generator_inputs, export_plan, load_video_plan, read_video, write_video
+from gvpwm_ros.video.io import export_generator_inputs, export_plan, load_video_plan, read_video, video_info, \
+    write_video
 from gvpwm_ros.video.sources import VideoPlan
 
 
@@ -16,16 +18,6 @@ def moving_square(n: int = 11, size: int = 64) -> np.ndarray:
         x = 8 + 3 * i
         frames[i, 20:44, x:x + 16] = (200, 60, 40)
     return frames
-
-
-def video_path(tmp_path):
-    """An .mp4 (mp4v) where this OpenCV build encodes it, else .avi (MJPG): headless wheels may lack mp4v."""
-    mp4 = tmp_path / "plan.mp4"
-    probe = cv2.VideoWriter(str(mp4), cv2.VideoWriter_fourcc(*"mp4v"), 10.0, (64, 64))
-    ok = probe.isOpened()
-    probe.release()
-    mp4.unlink(missing_ok=True)
-    return mp4 if ok else tmp_path / "plan.avi"
 
 
 def test_npz_import_subsamples_to_the_frameskip(tmp_path):
@@ -59,12 +51,34 @@ def test_png_folder_round_trip_in_natural_order(tmp_path):
 
 def test_video_file_round_trip(tmp_path):
     frames = moving_square(11)
-    path = write_video(frames, video_path(tmp_path), fps=10)
+    path = write_video(frames, tmp_path / "plan.mp4", fps=10)
+    info = video_info(path)  # browser-playable: H.264 in yuv420p, the index before the data (+faststart)
+    assert (info["codec"], info["pix_fmt"], info["width"], info["height"], info["frames"]) == ("h264", "yuv420p", 64,
+                                                                                              64, 11)
+    assert info["fps"] == pytest.approx(10.0)
+    data = path.read_bytes()
+    assert data[4:8] == b"ftyp" and 0 < data.index(b"moov") < data.index(b"mdat")
     back = read_video(path)
     assert back.shape == frames.shape
     assert np.abs(back.astype(int) - frames).mean() < 8.0  # lossy codec: a few levels off
     plan = load_video_plan(path, horizon=2, frameskip=5)
     assert np.abs(plan.frames.astype(int) - frames[::5]).mean() < 8.0
+    avi = write_video(frames, tmp_path / "plan.avi", fps=10)  # MJPG through OpenCV, still readable
+    assert np.abs(read_video(avi).astype(int) - frames).mean() < 8.0
+
+
+def test_mp4_pads_odd_sides_and_keeps_fractional_rates(tmp_path):
+    frames = moving_square(7)[:, :63, :61]  # 4:2:0 chroma needs even sides: padded by the last row and column
+    path = write_video(frames, tmp_path / "odd.mp4", fps=10 / 3)
+    info = video_info(path)
+    assert (info["codec"], info["pix_fmt"], info["width"], info["height"], info["frames"]) == ("h264", "yuv420p", 62,
+                                                                                              64, 7)
+    assert info["fps"] == pytest.approx(10 / 3)
+    back = read_video(path)
+    assert back.shape == (7, 64, 62, 3) and np.abs(back[:, :63, :61].astype(int) - frames).mean() < 8.0
+    assert np.abs(back[:, 63].astype(int) - back[:, 62]).mean() < 8.0  # the repeated last row
+    with pytest.raises(ValueError, match="fps must be a positive number"):
+        write_video(frames, tmp_path / "zero.mp4", fps=0)
 
 
 def test_export_generator_inputs_and_plan(tmp_path):
@@ -74,8 +88,9 @@ def test_export_generator_inputs_and_plan(tmp_path):
     assert first.shape == (720, 1280, 3)
     assert np.abs(crop_from_aspect(first, 64).astype(int) - start).mean() < 3.0
     plan = VideoPlan(moving_square(11)[::5], moving_square(11), 1.0, 5, "oracle")
-    out = export_plan(plan, tmp_path / "export", video="plan.avi")
+    out = export_plan(plan, tmp_path / "export")
     assert set(out) == {"first_frame", "last_frame", "video"} and len(read_video(out["video"])) == 11
+    assert out["video"].name == "plan.mp4" and video_info(out["video"])["codec"] == "h264"
 
 
 def test_bad_inputs_raise_clear_errors(tmp_path):
@@ -104,3 +119,5 @@ def test_bad_inputs_raise_clear_errors(tmp_path):
         load_video_plan(tmp_path / "one.npz", horizon=2)
     with pytest.raises(ValueError, match="write .mp4, .avi"):
         write_video(moving_square(2), tmp_path / "x.gif")
+    with pytest.raises(ValueError, match="junk.mp4: not a readable video"):
+        video_info(tmp_path / "junk.mp4")

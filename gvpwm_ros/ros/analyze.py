@@ -180,22 +180,75 @@ def summarize(rec: EpisodeRecord, previous_status=None) -> dict:
     }
 
 
-def episode_video(rec: EpisodeRecord, scale: int = 4) -> np.ndarray | None:
-    """(T + 1, 2R, R, 3) frames: the video plan above, the execution below (nearest-neighbour upscaled)."""
+GOAL_OUTLINE = (220, 30, 30)  # RGB: the red the goal image is outlined in, in the still and the video
+
+
+def outlined(image: np.ndarray, width: int = 1, color=GOAL_OUTLINE) -> np.ndarray:
+    """A copy of an (H, W, 3) image with a `width`-pixel border in `color`."""
+    out = image.copy()
+    out[:width], out[-width:], out[:, :width], out[:, -width:] = color, color, color, color
+    return out
+
+
+def episode_rows(rec: EpisodeRecord) -> np.ndarray | None:
+    """(T + 1, 2R, R, 3) frames: the video plan above, the execution below (the last observation repeated after an
+    episode that ended early); None without a plan or observations."""
     if rec.plan is None or not rec.observations:
         return None
     last = rec.observations[max(rec.observations)]
     below = np.stack([rec.observations.get(i, last) for i in range(rec.horizon + 1)])
     if below.shape[1:] != rec.plan.shape[1:]:
         return None
-    frames = np.concatenate([rec.plan, below], axis=1)
-    return frames.repeat(scale, axis=1).repeat(scale, axis=2)
+    return np.concatenate([rec.plan, below], axis=1)
+
+
+def _band(width: int, height: int, texts: list[tuple[int, str]], right: str = "") -> np.ndarray:
+    """A white (height, width, 3) label band: black texts at the given x offsets, and `right` right-aligned."""
+    import cv2
+
+    band = np.full((height, width, 3), 255, np.uint8)
+    font, font_scale, thickness = cv2.FONT_HERSHEY_SIMPLEX, height / 48, max(1, round(height / 24))
+    pad = height // 4
+    if right:
+        texts = [*texts, (width - 2 * pad - cv2.getTextSize(right, font, font_scale, thickness)[0][0], right)]
+    for x, text in texts:
+        cv2.putText(band, text, (x + pad, height - pad), font, font_scale, (0, 0, 0), thickness, cv2.LINE_AA)
+    return band
+
+
+def episode_video(rec: EpisodeRecord, scale: int = 4) -> np.ndarray | None:
+    """(T + 1, H, W, 3) frames of the episode's video, one per model step, nearest-neighbour upscaled by `scale`:
+    the video plan's frame under a band labelled "plan" with the step counter ("step i/T") at its right, the
+    execution's frame below it under "execution", and beside the execution the task's goal image outlined in red
+    (labelled "goal"; left out where the task has no goal image of the observation size). With R = 64, scale 4:
+    H = 2 x (256 + 32) = 576, W = 256 + 8 + 256 = 520 (256 without the goal)."""
+    rows = episode_rows(rec)
+    if rows is None:
+        return None
+    r = rec.plan.shape[1]
+    tile, band, gap = r * scale, max(16, 2 * ((r * scale) // 16)), max(2, 2 * ((r * scale) // 64))
+    frames = rows.repeat(scale, axis=1).repeat(scale, axis=2)
+    plan, execution = frames[:, :tile], frames[:, tile:]
+    has_goal = rec.goal is not None and rec.goal.shape == rec.plan.shape[1:]
+    if has_goal:
+        goal = outlined(rec.goal.repeat(scale, axis=0).repeat(scale, axis=1), width=max(2, scale))
+        white = np.full((tile, gap + tile, 3), 255, np.uint8)
+        beside = np.concatenate([np.full((tile, gap, 3), 255, np.uint8), goal], axis=1)
+    width = tile + (gap + tile if has_goal else 0)
+    lower_band = _band(width, band, [(0, "execution")] + ([(tile + gap, "goal")] if has_goal else []))
+    out = []
+    for i in range(len(frames)):
+        upper_band = _band(width, band, [(0, "plan")], right=f"step {i}/{rec.horizon}")
+        top = np.concatenate([plan[i], white], axis=1) if has_goal else plan[i]
+        bottom = np.concatenate([execution[i], beside], axis=1) if has_goal else execution[i]
+        out.append(np.concatenate([upper_band, top, lower_band, bottom], axis=0))
+    return np.stack(out)
 
 
 def episode_strip(rec: EpisodeRecord, columns: int = 6, scale: int = 2) -> np.ndarray | None:
     """A still of the episode, (2R + gap, W, 3) uint8: the video plan above and the execution below at `columns`
     evenly spaced steps, and the goal image at the right, outlined in red (the picture docs/demo.png is)."""
-    frames = episode_video(rec, scale=1)
+    frames = episode_rows(rec)
     if frames is None:
         return None
     r = rec.plan.shape[1]
@@ -205,8 +258,7 @@ def episode_strip(rec: EpisodeRecord, columns: int = 6, scale: int = 2) -> np.nd
     for i in steps:
         tiles += [frames[i], gap]
     if rec.goal is not None and rec.goal.shape == rec.plan.shape[1:]:
-        goal = rec.goal.copy()
-        goal[:1], goal[-1:], goal[:, :1], goal[:, -1:] = (220, 30, 30), (220, 30, 30), (220, 30, 30), (220, 30, 30)
+        goal = outlined(rec.goal)
         tiles += [gap, np.concatenate([np.full_like(goal, 255), goal])]
     strip = np.concatenate(tiles, axis=1)
     return strip.repeat(scale, axis=0).repeat(scale, axis=1)
@@ -247,8 +299,8 @@ def describe(summary: dict) -> str:
 
 
 def analyze(bag: str | Path, out: str | Path | None = None, video: bool = True, plots: bool = True) -> dict:
-    """Write analysis.json, per episode a plot and a still (PNG) and a video (MP4), into ``out``; return the
-    summary."""
+    """Write analysis.json, per episode a plot and a still (PNG) and a video (H.264 MP4, episode_video), into
+    ``out``; return the summary."""
     from gvpwm_ros.video.io import write_video
 
     bag = Path(bag)

@@ -7,9 +7,10 @@ aligned to the world model in space and time. See README.md in this folder.
 
 from gvpwm_ros.video.align import crop_from_aspect, pad_to_aspect, stride_for, temporal_align
 from gvpwm_ros.video.blur import motion_blur
-from gvpwm_ros.video.io import export_generator_inputs, export_plan, load_video_plan, read_video, write_video
+from gvpwm_ros.video.io import export_generator_inputs, export_plan, load_video_plan, read_video, video_info, \
+    write_video
 from gvpwm_ros.video.sources import SOURCES, VideoPlan, make_video_plan
 
 __all__ = ["SOURCES", "VideoPlan", "crop_from_aspect", "export_generator_inputs", "export_plan", "load_video_plan",
            "make_video_plan", "motion_blur", "pad_to_aspect", "read_video", "stride_for", "temporal_align",
-           "write_video"]
+           "video_info", "write_video"]

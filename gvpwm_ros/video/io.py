@@ -7,16 +7,20 @@ frame to its centre square and resizes it to the model's resolution (`align.crop
 time (`align.temporal_align`); by default the video is taken to span the task from start to goal, whatever its frame
 count, so its stride is T * frameskip / (N - 1) env steps.
 
-Export: `write_video` writes frames as .mp4 (fourcc mp4v), .avi (MJPG) or a folder of PNGs, for viewing or for
+Export: `write_video` writes frames as .mp4 (H.264), .avi (MJPG) or a folder of PNGs, for viewing or for
 video-to-video tools; `export_generator_inputs` writes the start and goal observations padded to the generator's
 aspect ratio (`align.pad_to_aspect`), the two images a first-last-frame generator (Wan2.1-FLF2V) is conditioned on.
-The pip wheel opencv-python-headless 5.1 here writes mp4v (MPEG-4 Part 2) but not H.264 (avc1); where a build lacks
-mp4v too, write .avi (MJPG) or PNGs instead. Both video codecs are lossy: re-imported pixels differ by a few levels.
+An .mp4 is H.264 (libx264, High profile, yuv420p, tagged BT.601 limited range, the index at the front:
+`+faststart`), written through PyAV, whose wheel carries FFmpeg with x264: browsers and code-hosting pages play it.
+4:2:0 chroma needs even sides, so an odd height or width is padded by repeating the last row or column.
+`video_info` reads back a file's codec, pixel format, size, frame count and rate. Both video codecs are lossy:
+re-imported pixels differ by a few levels.
 """
 
 from __future__ import annotations
 
 import re
+from fractions import Fraction
 from pathlib import Path
 
 import cv2
@@ -28,7 +32,11 @@ from gvpwm_ros.video.sources import VideoPlan
 
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm")
 ARRAY_SUFFIXES = (".npz", ".npy")
-FOURCC = {".mp4": "mp4v", ".avi": "MJPG"}
+FOURCC = {".avi": "MJPG"}  # written by OpenCV; .mp4 goes through PyAV as H.264
+WRITE_SUFFIXES = (".mp4", ".avi")
+H264_CRF = 18  # x264 constant-rate factor: visually lossless for these flat renders, small files
+BT601 = 6  # AVCOL_SPC/PRI/TRC_SMPTE170M: the matrix swscale converts RGB with, written into the stream's VUI
+TV_RANGE = 1  # AVCOL_RANGE_MPEG (16..235)
 
 
 def _natural_key(path: Path) -> list:
@@ -117,7 +125,8 @@ def load_video_plan(path: str | Path, horizon: int, frameskip: int = 5, resoluti
 
 
 def write_video(frames: np.ndarray, path: str | Path, fps: float = 10.0) -> Path:
-    """Write RGB frames as .mp4 (mp4v), .avi (MJPG), or PNGs frame_00000.png... into a folder (no suffix)."""
+    """Write RGB frames as .mp4 (H.264, yuv420p, even sides, +faststart), .avi (MJPG), or PNGs
+    frame_00000.png... into a folder (no suffix)."""
     frames = check_frames(frames)
     path = Path(path)
     suffix = path.suffix.lower()
@@ -127,20 +136,74 @@ def write_video(frames: np.ndarray, path: str | Path, fps: float = 10.0) -> Path
             if not cv2.imwrite(str(path / f"frame_{i:05d}.png"), frame[..., ::-1]):
                 raise ValueError(f"{path}: could not write PNG frame {i}")
         return path
-    if suffix not in FOURCC:
+    if suffix not in WRITE_SUFFIXES:
         raise ValueError(f"{path}: write .mp4, .avi or a folder (no suffix) of PNGs, not {suffix!r}")
+    if not (np.isfinite(fps) and fps > 0):
+        raise ValueError(f"{path}: fps must be a positive number, got {fps}")
     path.parent.mkdir(parents=True, exist_ok=True)
+    if suffix == ".mp4":
+        return _write_h264(frames, path, fps)
     h, w = frames.shape[1:3]
     writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*FOURCC[suffix]), float(fps), (w, h))
     if not writer.isOpened():
         raise ValueError(f"{path}: this OpenCV build cannot encode {FOURCC[suffix]} {suffix}; "
-                         "write .avi (MJPG) or a folder of PNGs instead")
+                         "write .mp4 or a folder of PNGs instead")
     try:
         for frame in frames:
             writer.write(np.ascontiguousarray(frame[..., ::-1]))
     finally:
         writer.release()
     return path
+
+
+def even_sides(frames: np.ndarray) -> np.ndarray:
+    """(N, H, W, 3) frames padded to even H and W by repeating the last row / column (4:2:0 chroma needs them)."""
+    h, w = frames.shape[1:3]
+    if h % 2 == 0 and w % 2 == 0:
+        return frames
+    return np.pad(frames, ((0, 0), (0, h % 2), (0, w % 2), (0, 0)), mode="edge")
+
+
+def _write_h264(frames: np.ndarray, path: Path, fps: float) -> Path:
+    import av
+
+    frames = even_sides(np.ascontiguousarray(frames, dtype=np.uint8))
+    h, w = frames.shape[1:3]
+    try:
+        with av.open(str(path), "w", format="mp4", options={"movflags": "+faststart"}) as container:
+            stream = container.add_stream("libx264", rate=Fraction(float(fps)).limit_denominator(1001))
+            stream.width, stream.height, stream.pix_fmt = w, h, "yuv420p"
+            stream.options = {"crf": str(H264_CRF)}
+            context = stream.codec_context
+            context.colorspace = context.color_primaries = context.color_trc = BT601
+            context.color_range = TV_RANGE
+            for frame in frames:
+                container.mux(stream.encode(av.VideoFrame.from_ndarray(frame, format="rgb24")))
+            container.mux(stream.encode())  # flush the encoder's delayed frames
+    except av.error.FFmpegError as exc:
+        path.unlink(missing_ok=True)
+        raise ValueError(f"{path}: could not encode H.264 ({exc})") from exc
+    return path
+
+
+def video_info(path: str | Path) -> dict:
+    """What a video file holds, read with PyAV: its first video stream's codec, pixel format, width, height,
+    frames (decoded, counted) and frame rate (frames per second)."""
+    import av
+
+    path = Path(path)
+    try:
+        with av.open(str(path)) as container:
+            if not container.streams.video:
+                raise ValueError(f"{path}: the file holds no video stream")
+            stream = container.streams.video[0]
+            context = stream.codec_context
+            info = {"codec": context.name, "pix_fmt": context.pix_fmt, "width": context.width,
+                    "height": context.height, "fps": float(stream.average_rate or 0), "format": container.format.name}
+            info["frames"] = sum(1 for _ in container.decode(stream))
+    except av.error.FFmpegError as exc:
+        raise ValueError(f"{path}: not a readable video ({exc})") from exc
+    return info
 
 
 def export_generator_inputs(start: np.ndarray, goal: np.ndarray, out_dir: str | Path, aspect: float = 16 / 9,

@@ -20,5 +20,8 @@ uint32 action_dim
 uint32 num_actions
 
 # The raw env actions, row-major num_actions x action_dim, in env units
-# (no normalisation). len(actions) == num_actions * action_dim.
+# (no normalisation), executed one per env step. len(actions) == num_actions * action_dim.
+# Push-T and Wall: relative moves in [-1, 1] (the simulator clips to it). Push-T: the PD
+# target goes to the agent's position + 100 x action, clipped to [15, 497] per axis; Wall: the
+# dot moves 2 x action pixels, stopped by walls. See docs/interfaces.md.
 float32[] actions

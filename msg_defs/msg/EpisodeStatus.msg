@@ -1,7 +1,9 @@
 # State of the running episode, published by sim_node after every model step, at the
-# start of an episode and whenever a counter changes (e.g. a rejected command).
+# start of an episode and whenever a counter changes (e.g. a rejected command). The errors
+# and success are of the state after the latest env step: the status at the start, before
+# any step, reads 0 and false.
 
-# stamp: simulation time of the status.
+# stamp: time of publishing (sim_node's clock).
 std_msgs/Header header
 
 # Task this episode runs.
@@ -10,21 +12,24 @@ string task_id
 # World-model steps executed so far.
 uint32 step_index
 
-# The episode has ended (success, horizon reached or aborted).
+# All T model steps are executed: this status is the episode's result. Success does not end
+# an episode early, and an aborted one (a message on reset) never reports done.
 bool done
 
-# The goal was reached (the env's own success criterion).
+# The env's success test on the current state: Push-T position_error < 20 and
+# angle_error_rad < pi/9; Wall position_error < 4.5.
 bool success
 
-# Euclidean distance of the tracked position (Push-T: the block, Wall: the
-# agent) to the goal position, in the env's own position units.
+# The position error the success test uses, env units. Push-T: the joint norm over agent
+# and block positions, ||goal[:4] - state[:4]|| (agent x, y, block x, y; arena units), not
+# the block's distance alone. Wall: the dot's distance to the goal, pixels.
 float32 position_error
 
-# Absolute angle difference object vs goal, radians in [0, pi] (0 for Wall).
+# Push-T: absolute wrapped difference of block and goal angle, radians in [0, pi] (0 for Wall).
 float32 angle_error_rad
 
-# Push-T: fraction of the goal region covered by the block, in [0, 1]
-# (0 where the env does not define it, e.g. Wall).
+# Push-T: area of the block's T inside the goal pose's T over the T's area, in [0, 1];
+# reported, not part of the success test (0 for Wall).
 float32 coverage
 
 # Input messages (action commands) rejected since the node started, cumulative: malformed,
