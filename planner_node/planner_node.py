@@ -1,8 +1,12 @@
 """planner_node: GVP-WM (or a baseline) in receding horizon on each new observation.
 
 Subscribes to task, video_plan, observation and proprio (paired by stamp); publishes action, planner_status and,
-optionally, imagined. Solves run in a PlanningWorker thread, so the executor stays free: a new task or plan
-supersedes a running solve (its result is dropped), and SIGINT/SIGTERM stop the node at once. With prepare
+optionally, imagined. Inputs are checked against gvpwm_ros.ros.limits before anything is allocated (task horizon up
+to max_horizon, frameskip, plan frame count and span, image sizes, proprioception dimension and magnitude); a
+rejection is logged and counted in planner_status. An observation counts as answered only once its command is
+published: one whose solve failed or was superseded before it ran is solved again when sim_node re-sends it.
+Solves run in a PlanningWorker thread, so the executor stays free: a new task or plan supersedes a running solve
+(its result is dropped), and SIGINT/SIGTERM stop the node at once. With prepare
 (env:horizon) the planner is built before the observation subscription exists, so sim_node, which waits for it,
 starts only when a compile (planner_overrides {"compile": true}) is done.
 
@@ -22,7 +26,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import Image
 
 from gvpwm_ros.planning.base import PlanningProblem
-from gvpwm_ros.ros import convert, node, qos
+from gvpwm_ros.ros import convert, limits, node, qos
 from gvpwm_ros.ros.node_params import PLANNER_NODE
 from gvpwm_ros.ros.params import declare
 from gvpwm_ros.ros.planning_worker import (Job, ObservationHistory, PlanningWorker, ProblemSpec, StampPairs,
@@ -30,11 +34,14 @@ from gvpwm_ros.ros.planning_worker import (Job, ObservationHistory, PlanningWork
                                            parse_prepare)
 
 STATUS_KEYS = ("cost_total", "cost_video", "cost_goal", "cost_action", "dynamics_violation")
+PENDING_PLANS_KEPT = 4  # video plans kept for tasks not received yet
+ANSWERED_KEPT = 256  # stamps of answered observations remembered (re-sends of older ones are long over)
 
 
 class PlannerNode(Node):
-    def __init__(self) -> None:
-        super().__init__("planner_node")
+    def __init__(self, **node_options) -> None:
+        """node_options: rclpy Node options (e.g. context, parameter_overrides: an in-process test's)."""
+        super().__init__("planner_node", **node_options)
         self.p = declare(self, PLANNER_NODE)
         self.overrides = parse_overrides(self.p.planner_overrides)
         self.needs_video = method_uses_video(self.p.method, self.p.ablation, self.overrides, self.p.preset)
@@ -55,8 +62,11 @@ class PlannerNode(Node):
             self.get_logger().info(f"planner built for {setting[0]} T={setting[1]} in {seconds:.1f} s (prepare)")
         self.lock, self.closing = threading.Lock(), False  # state shared with the worker thread
         self.rejections = node.Rejections(self.get_logger())
-        self.task, self.episode, self.plan, self.pending_plan, self.history = None, None, None, None, None
-        self.generation, self.latest, self.answered, self.pairs = 0, None, set(), StampPairs()
+        self.task, self.episode, self.plan, self.history = None, None, None, None
+        self.pending_plans: dict[str, VideoPlan] = {}  # by task id, for tasks not (yet) received; newest last
+        self.generation, self.latest, self.pairs = 0, None, StampPairs()
+        self.answered: dict[int, None] = {}  # stamps (ns) whose command was published, oldest first
+        self.in_flight: set[int] = set()  # stamps submitted to the worker, not answered yet
         self.action_pub = self.create_publisher(ActionCommand, "action", qos.COMMAND)
         self.status_pub = self.create_publisher(PlannerStatus, "planner_status", qos.STATUS)
         self.imagined_pub = self.create_publisher(VideoPlan, "imagined", qos.STATUS) if self.p.publish_imagined else None
@@ -81,37 +91,46 @@ class PlannerNode(Node):
 
     def on_task(self, msg: Task) -> None:
         try:
-            task = convert.msg_to_task(msg, expected_size=self.p.resolution)
+            task = convert.msg_to_task(msg, expected_size=self.p.resolution, max_horizon=self.p.max_horizon)
         except ValueError as exc:
-            return self.reject(f"task {msg.task_id!r}", str(exc))
+            return self.reject(f"task {limits.clip_text(repr(msg.task_id), 80)}", str(exc))
         episode = (task.task_id, convert.time_to_ns(msg.header.stamp))  # the same task issued again is a new episode
         if episode == self.episode:
             return
         self.task, self.plan, self.episode = task, None, episode
         self.get_logger().info(f"task {task.task_id}: {task.env}, T={task.horizon}")
-        pending, self.pending_plan = self.pending_plan, None
-        if pending is not None and pending.task_id == task.task_id:
+        pending = self.pending_plans.pop(task.task_id, None)
+        if pending is not None:
             self.on_video_plan(pending)
         else:
             self.new_problem()
 
     def on_video_plan(self, msg: VideoPlan) -> None:
+        if len(msg.task_id) > limits.MAX_TEXT_CHARS:
+            return self.reject("video plan", f"task_id has {len(msg.task_id)} characters, at most "
+                                             f"{limits.MAX_TEXT_CHARS} are accepted")
         if self.task is None or msg.task_id != self.task.task_id:
-            self.pending_plan = msg  # for a task not (yet) received: kept until it arrives
+            # for a task not (yet) received: kept until it arrives (a few, by task id: one for another task
+            # arriving meanwhile must not push out the plan of the task that comes next)
+            self.pending_plans.pop(msg.task_id, None)
+            self.pending_plans[msg.task_id] = msg
+            while len(self.pending_plans) > PENDING_PLANS_KEPT:
+                del self.pending_plans[next(iter(self.pending_plans))]
             return
         try:
-            frames, stride, _, _ = convert.msg_to_video_plan(msg, expected_size=self.p.resolution)
+            frames, stride, _, _ = convert.msg_to_video_plan(msg, self.p.resolution, self.task.horizon,
+                                                             self.task.frameskip)  # sizes first
             self.plan = align_plan(frames, stride, self.task.horizon, self.task.frameskip)
         except ValueError as exc:
-            return self.reject(f"video plan for {msg.task_id!r}", str(exc))
-        self.get_logger().info(f"video plan {msg.source!r} for {msg.task_id}: {len(frames)} frames")
+            return self.reject(f"video plan for {limits.clip_text(repr(msg.task_id), 80)}", str(exc))
+        self.get_logger().info(f"video plan {msg.source!r} for {msg.task_id}: {len(frames)} frames, stride {stride}")
         self.new_problem()
 
     def new_problem(self) -> None:
         """A new task or plan: a fresh history, and (when ready) a new problem for the worker."""
         with self.lock:
             self.generation += 1
-            self.history, self.answered = ObservationHistory(self.task.frameskip), set()
+            self.history, self.answered, self.in_flight = ObservationHistory(self.task.frameskip), {}, set()
         if self.needs_video and self.plan is None:
             return
         problem = PlanningProblem(self.task.goal_image, self.task.horizon, self.plan, self.task.task_id)
@@ -126,8 +145,11 @@ class PlannerNode(Node):
             self.reject("observation", str(exc))
 
     def on_proprio(self, msg: Proprioception) -> None:
+        env = self.task.env if self.task is not None and msg.task_id == self.task.task_id else None
         try:
-            self.pair(msg, "proprio", (msg.task_id, msg.step_index, convert.msg_to_proprio(msg)))
+            limits.check_text(msg.task_id, "proprio task_id")
+            values = convert.msg_to_proprio(msg, env=env, max_abs=self.p.max_proprio_abs)
+            self.pair(msg, "proprio", (msg.task_id, msg.step_index, values))
         except ValueError as exc:
             self.reject("proprio", str(exc))
 
@@ -141,31 +163,61 @@ class PlannerNode(Node):
     def on_observation(self, stamp, task_id: str, step: int, pixels: np.ndarray, proprio: np.ndarray) -> None:
         key = convert.time_to_ns(stamp)
         if (self.task is None or task_id != self.task.task_id or self.worker.current_generation() != self.generation
-                or key in self.answered or step >= self.task.horizon):
-            return  # not ready yet (kept as latest), already answered (a re-sent observation), or the final one
+                or key in self.answered or key in self.in_flight or step >= self.task.horizon):
+            return  # not ready yet (kept as latest), answered or being solved (a re-sent observation), or the final
+        try:  # the proprio was checked against this task's env on arrival unless it came first: check it now
+            limits.check_proprio(proprio, self.task.env, self.p.max_proprio_abs)
+        except ValueError as exc:
+            self.latest = None
+            return self.reject(f"observation for step {step}", str(exc))
         if (self.action_pub.get_subscription_count() < self.p.wait_for_subscribers
                 or self.status_pub.get_subscription_count() < self.p.wait_for_subscribers - 1):
             return  # the recorder has not matched our publishers yet: answering now would leave commands unrecorded
+        try:
+            with self.lock:
+                self.history.add_observation(step, pixels, proprio)
+                job = Job(self.generation, task_id, step, self.history.history(step), stamp)
+                self.in_flight.add(key)  # only once the job exists: a history that cannot be made marks nothing
+        except ValueError as exc:
+            self.latest = None
+            return self.reject(f"observation for step {step}", str(exc))
+        replaced = self.worker.submit(job)
+        if replaced is not None:  # superseded before it ran: not answered, a re-send is solved again
+            self.unmark(replaced)
+
+    def unmark(self, job: Job) -> None:
+        """``job`` was not answered (its solve failed, or it never ran): its observation is open again."""
         with self.lock:
-            self.answered.add(key)
-            self.history.add_observation(step, pixels, proprio)
-            job = Job(self.generation, task_id, step, self.history.history(step), stamp)
-        self.worker.submit(job)
+            if job.generation == self.generation:
+                key = convert.time_to_ns(job.observation_stamp)
+                self.in_flight.discard(key)
+                self.answered.pop(key, None)
 
     # --- results (worker thread) ------------------------------------------------------------------------
     def on_result(self, job: Job, result, seconds: float) -> None:
         actions = np.asarray(result.actions)
+        key = convert.time_to_ns(job.observation_stamp)
         with self.lock:
             if job.generation != self.generation or self.closing:
                 return
             k = self.history.frameskip
-            if actions.shape == (k, 2) and np.all(np.isfinite(actions)):
+            good = actions.shape == (k, 2) and bool(np.all(np.isfinite(actions)))
+            if good:  # before publishing: the next observation may arrive at once and needs this chunk
                 self.history.add_action(job.step, actions)
-        if actions.shape != (k, 2) or not np.all(np.isfinite(actions)):
+                self.in_flight.discard(key)
+                self.answered[key] = None
+                while len(self.answered) > ANSWERED_KEPT:
+                    del self.answered[next(iter(self.answered))]
+        if not good:
             return self.on_error(job, f"planner returned actions of shape {actions.shape}, expected ({k}, 2) "
                                       "finite", "")
         now = self.get_clock().now().to_msg()
-        self.action_pub.publish(convert.action_to_msg(actions, job.step, job.task_id, job.observation_stamp, now))
+        try:
+            command = convert.action_to_msg(actions, job.step, job.task_id, job.observation_stamp, now)
+            self.action_pub.publish(command)
+        except Exception:  # e.g. actions that overflow float32: not published, so not answered (reported by the worker)
+            self.unmark(job)
+            raise
         info = dict(result.info, solve_time_s=result.info.get("solve_time_s", seconds))
         self.publish_status(job, info, solved=True)
         if self.imagined_pub is not None:
@@ -178,6 +230,8 @@ class PlannerNode(Node):
             self.get_logger().fatal(message)
             self.exit_code, self.finished = 2, True
             return
+        if job is not None:
+            self.unmark(job)  # a failed solve answered nothing: sim_node's re-send is solved again
         self.get_logger().error(f"planning step {job.step} of {job.task_id} failed: {message}\n{trace}")
         self.reject(f"step {job.step} of {job.task_id}", f"planning failed: {message}")
 
@@ -185,8 +239,9 @@ class PlannerNode(Node):
         values = {k: float(np.nan_to_num(info.get(k, 0.0))) for k in (*STATUS_KEYS, "solve_time_s")}
         status = convert.PlannerStatusData(
             task_id=job.task_id if job else (self.task.task_id if self.task else ""), step_index=job.step if job else 0,
-            method=self.p.method, iterations=int(info.get("iterations", 0)), rejected_messages=self.rejections.count,
-            last_rejection=self.rejections.last, solved=solved, **values)
+            method=self.p.method, iterations=int(info.get("iterations", 0)),
+            rejected_messages=self.rejections.status_count, last_rejection=self.rejections.last, solved=solved,
+            **values)
         self.status_pub.publish(convert.planner_status_to_msg(status, self.get_clock().now().to_msg()))
 
     def publish_imagined(self, job: Job) -> None:

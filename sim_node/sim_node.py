@@ -4,7 +4,9 @@ Publishes task (latched, one per episode), observation + proprio (one per model 
 executed_action and episode_status; executes the commands on action. Lockstep: one model step per command that
 answers the latest observation (others are stale: dropped, counted); the latest observation is re-sent every
 republish_s until answered. Real time: env steps at the env's control rate, the latest command held. A message
-on reset starts the next task. Tasks come from a task set or from a seed (gvpwm_ros.ros.tasks).
+on reset starts the next task (at once; a reset before the first episode is ignored). Tasks come from a task set or
+from a seed (gvpwm_ros.ros.tasks); past the end of the task set the set starts again (logged). Commands are checked
+(gvpwm_ros.ros.limits) before they are read; rejections are logged and counted in episode_status.
 
     python sim_node/sim_node.py --ros-args -p env:=pusht -p horizon:=25 -p mode:=lockstep
 """
@@ -27,18 +29,29 @@ from gvpwm_ros.ros import convert, node, qos
 from gvpwm_ros.ros.node_params import SIM_NODE
 from gvpwm_ros.ros.params import declare
 from gvpwm_ros.ros.stepping import Episode
-from gvpwm_ros.ros.tasks import pick_task
+from gvpwm_ros.ros.limits import UINT32_MAX
+from gvpwm_ros.ros.tasks import pick_task, task_set_index, taskset_size
 
 MODES = ("lockstep", "realtime")
 
 
 class SimNode(Node):
-    def __init__(self) -> None:
-        super().__init__("sim_node")
+    def __init__(self, **node_options) -> None:
+        """node_options: rclpy Node options (e.g. context, parameter_overrides: an in-process test's)."""
+        super().__init__("sim_node", **node_options)
         self.p = declare(self, SIM_NODE)
         if self.p.mode not in MODES or self.p.env not in convert.ENVS:
             raise ValueError(f"mode must be one of {MODES} and env one of {convert.ENVS}, got {self.p.mode!r}, "
                              f"{self.p.env!r}")
+        self.set_size = None  # tasks in the task set (None: tasks from seeds)
+        if self.p.seed < 0:  # a missing set or a task_index outside it is a configuration error, told at start
+            self.set_size = taskset_size(self.p.env, self.p.horizon, self.p.taskset_dir, self.p.split)
+            task_set_index(0, self.p.task_index, self.set_size)
+            if self.p.episodes == 0 or self.p.task_index + self.p.episodes > self.set_size:
+                runs = f"{self.p.episodes} episodes" if self.p.episodes else "no episode limit"
+                self.get_logger().info(f"{runs} from task {self.p.task_index} of {self.set_size}: past the end of "
+                                       "the task set it starts again at task 0")
+        self.start_token = 0  # a scheduled start runs only if no episode started since it was scheduled
         self.rejections, self.stale, self.held_before = node.Rejections(self.get_logger()), 0, 0
         self.episode, self.episodes_done, self.finished = None, 0, False
         self.obs_stamp, self.sent_at, self.wall_start = None, 0.0, 0.0
@@ -48,7 +61,7 @@ class SimNode(Node):
         self.executed_pub = self.create_publisher(ActionCommand, "executed_action", qos.STATUS)
         self.status_pub = self.create_publisher(EpisodeStatus, "episode_status", qos.STATUS)
         self.create_subscription(ActionCommand, "action", self.on_action, qos.COMMAND)
-        self.create_subscription(Empty, "reset", lambda _: self.next_episode(), qos.COMMAND)
+        self.create_subscription(Empty, "reset", self.on_reset, qos.COMMAND)
         self.waiting = True  # for the subscribers, then start_delay_s
         self.create_timer(0.05, self.on_timer)
 
@@ -60,13 +73,23 @@ class SimNode(Node):
             callback()
         timer = self.create_timer(max(delay_s, 1e-3), once)
 
+    def schedule_start(self, delay_s: float) -> None:
+        """Start the next episode ``delay_s`` from now, unless one starts before (e.g. on a reset)."""
+        token = self.start_token = self.start_token + 1
+        self.later(delay_s, lambda: self.start_episode() if token == self.start_token else None)
+
     def now(self):
         return self.get_clock().now().to_msg()
 
     # --- episodes ------------------------------------------------------------------------------------------
     def start_episode(self) -> None:
         p = self.p
-        task = pick_task(p.env, p.horizon, self.episodes_done, p.taskset_dir, p.task_index, p.seed, p.split)
+        self.start_token += 1  # any start still scheduled is void: this is the episode
+        task = pick_task(p.env, p.horizon, self.episodes_done, p.taskset_dir, p.task_index, p.seed, p.split,
+                         wrap=True)
+        if self.set_size and self.episodes_done > 0 and (p.task_index + self.episodes_done) % self.set_size == 0:
+            self.get_logger().info(f"task set {p.env}_T{p.horizon} done ({self.set_size} tasks): starting again at "
+                                   f"task 0 (episode {self.episodes_done + 1})")
         self.held_before += self.episode.held if self.episode is not None else 0
         self.episode = Episode(task, p.resolution)
         goal = task.goal_image(p.resolution)
@@ -80,11 +103,19 @@ class SimNode(Node):
             self.timer = self.create_timer(1.0 / (self.episode.env.metadata["render_fps"] * p.real_time_factor),
                                            self.on_tick)
 
+    def on_reset(self, _msg) -> None:
+        if self.episode is None:  # the first episode starts once the subscribers are there
+            self.get_logger().info("reset before the first episode: ignored")
+            return
+        self.next_episode()
+
     def next_episode(self) -> None:
         if self.episode is not None and not self.episode.ended:
             self.end_episode(aborted=True)
         if self.p.episodes == 0 or self.episodes_done < self.p.episodes:
             self.start_episode()
+        else:
+            self.get_logger().info(f"reset after the last of {self.p.episodes} episode(s): ignored")
 
     def end_episode(self, aborted: bool = False) -> None:
         ep, self.episodes_done = self.episode, self.episodes_done + 1
@@ -98,7 +129,7 @@ class SimNode(Node):
         if self.p.episodes and self.episodes_done >= self.p.episodes:
             self.finished = self.p.exit_when_done
         elif self.p.auto_reset and not aborted:
-            self.later(0.1, self.start_episode)
+            self.schedule_start(0.1)
 
     def publish_observation(self) -> None:
         ep, stamp = self.episode, self.now()
@@ -111,7 +142,8 @@ class SimNode(Node):
     def publish_status(self) -> None:
         if self.episode is not None:
             held = self.held_before + self.episode.held
-            status = self.episode.status(self.rejections.count, self.rejections.last, self.stale, held)
+            status = self.episode.status(self.rejections.status_count, self.rejections.last,
+                                         min(self.stale, UINT32_MAX), min(held, UINT32_MAX))
             self.status_pub.publish(convert.episode_status_to_msg(status, self.now()))
 
     # --- commands --------------------------------------------------------------------------------------------
@@ -175,7 +207,7 @@ class SimNode(Node):
         """Start once the subscribers are there; lockstep: re-send the latest observation while none answers it."""
         if self.waiting and self.image_pub.get_subscription_count() >= self.p.wait_for_subscribers:
             self.waiting = False
-            self.later(self.p.start_delay_s, self.start_episode)
+            self.schedule_start(self.p.start_delay_s)
         ep = self.episode
         if (self.p.mode == "lockstep" and ep is not None and not ep.ended and not ep.done and self.obs_stamp is not None
                 and time.monotonic() - self.sent_at > self.p.republish_s):

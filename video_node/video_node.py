@@ -2,7 +2,8 @@
 
 Built-in sources (oracle, MB-k, synthetic corruptions) replay the task's expert segment, found by its id in the
 task set (gvpwm_ros.ros.tasks), and publish its env-step frames (frame_stride 1). source "file" imports
-video_file (gvpwm_ros.video.load_video_plan) and publishes it aligned to the task's frame skip.
+video_file (gvpwm_ros.video.load_video_plan) and publishes it aligned to the task's frame skip. A task beyond the
+limits (horizon above max_horizon, gvpwm_ros.ros.limits) or one it cannot serve is rejected: logged and counted.
 
     python video_node/video_node.py --ros-args -p source:=mb5
 """
@@ -15,6 +16,7 @@ from gvpwm_msgs.msg import Task, VideoPlan
 from rclpy.node import Node
 
 from gvpwm_ros.ros import convert, node, qos
+from gvpwm_ros.ros.limits import clip_text
 from gvpwm_ros.ros.node_params import VIDEO_NODE
 from gvpwm_ros.ros.params import declare
 from gvpwm_ros.ros.tasks import find_task
@@ -22,8 +24,9 @@ from gvpwm_ros.video import SOURCES, load_video_plan, make_video_plan
 
 
 class VideoNode(Node):
-    def __init__(self) -> None:
-        super().__init__("video_node")
+    def __init__(self, **node_options) -> None:
+        """node_options: rclpy Node options (e.g. context, parameter_overrides: an in-process test's)."""
+        super().__init__("video_node", **node_options)
         self.p = declare(self, VIDEO_NODE)
         if self.p.source not in (*SOURCES, "file") or (self.p.source == "file") != bool(self.p.video_file):
             raise ValueError(f"source must be one of {', '.join(SOURCES)} or file (which, and only which, needs "
@@ -36,12 +39,14 @@ class VideoNode(Node):
         episode = (msg.task_id, convert.time_to_ns(msg.header.stamp))
         if episode == self.episode:
             return
-        try:
-            task = convert.msg_to_task(msg, expected_size=self.p.resolution)
+        try:  # sizes first (limits): a horizon beyond max_horizon is refused before any replay
+            task = convert.msg_to_task(msg, expected_size=self.p.resolution, max_horizon=self.p.max_horizon)
             frames, stride, source = self.make_plan(task)
             plan = convert.video_plan_to_msg(frames, stride, source, task.task_id, self.get_clock().now().to_msg())
         except (ValueError, FileNotFoundError) as exc:
-            return self.rejections(f"task {msg.task_id!r}", str(exc))
+            return self.rejections(f"task {clip_text(repr(msg.task_id), 80)}", str(exc))
+        except Exception as exc:  # a task this node cannot serve must not end it: report it and wait for the next
+            return self.rejections(f"task {clip_text(repr(msg.task_id), 80)}", f"{type(exc).__name__}: {exc}")
         self.episode = episode
         self.plan_pub.publish(plan)
         self.get_logger().info(f"video plan {source!r} for {task.task_id}: {len(frames)} frames, stride {stride}")

@@ -2,8 +2,10 @@
 
 Every ``msg_to_*`` function checks what arrived and raises ``ValueError`` with a message
 saying what is wrong and what was expected; nodes count and report those rejections
-(PlannerStatus.rejected_messages). Images are rgb8 ``(H, W, 3) uint8`` arrays; message
-arrays are filled from buffers (never Python lists) and read back zero-copy where possible.
+(PlannerStatus.rejected_messages). Sizes are checked against gvpwm_ros.ros.limits before anything is
+allocated (a frame count before the frames are decoded, a length before the values are read). Images are rgb8
+``(H, W, 3) uint8`` arrays; message arrays are filled from buffers (never Python lists) and read back zero-copy
+where possible.
 """
 
 from __future__ import annotations
@@ -17,6 +19,8 @@ from builtin_interfaces.msg import Time
 from gvpwm_msgs.msg import ActionCommand, EpisodeStatus, PlannerStatus, Proprioception, Task, VideoPlan
 from sensor_msgs.msg import Image
 from std_msgs.msg import Header
+
+from gvpwm_ros.ros import limits
 
 ENVS = ("pusht", "wall")
 
@@ -97,6 +101,8 @@ def msg_to_image(msg: Image, expected_size: int | None = None) -> np.ndarray:
         raise ValueError(f"image is empty ({height}x{width})")
     if expected_size is not None and (height, width) != (expected_size, expected_size):
         raise ValueError(f"image must be {expected_size}x{expected_size}, got {height}x{width} (HxW)")
+    if height > limits.MAX_IMAGE_SIDE or width > limits.MAX_IMAGE_SIDE:
+        raise ValueError(f"image is {height}x{width} (HxW); at most {limits.MAX_IMAGE_SIDE} pixels a side are accepted")
     if step < width * 3:
         raise ValueError(f"image step {step} is less than width*3 = {width * 3} bytes")
     if len(msg.data) != step * height:
@@ -121,15 +127,23 @@ def proprio_to_msg(values: np.ndarray, task_id: str, step_index: int, stamp: Tim
                           values=_array("d", vector))
 
 
-def msg_to_proprio(msg: Proprioception, expected_dim: int | None = None) -> np.ndarray:
-    """The ``(P,) float64`` proprioceptive vector of a Proprioception message, checked finite."""
-    values = np.frombuffer(msg.values, dtype=np.float64) if len(msg.values) else np.zeros(0)
-    if len(values) == 0:
+def msg_to_proprio(msg: Proprioception, expected_dim: int | None = None, env: str | None = None,
+                   max_abs: float = limits.MAX_PROPRIO_ABS) -> np.ndarray:
+    """The ``(P,) float64`` proprioceptive vector of a Proprioception message, checked finite and within
+    ``max_abs``; ``env``: it must have that env's dimension (limits.PROPRIO_DIM)."""
+    n = len(msg.values)
+    if n == 0:
         raise ValueError(f"proprioception for step {msg.step_index} has no values")
-    if expected_dim is not None and len(values) != expected_dim:
-        raise ValueError(f"proprioception must have {expected_dim} values, got {len(values)}")
-    if not np.all(np.isfinite(values)):
-        raise ValueError(f"proprioception for step {msg.step_index} contains NaN or inf: {values}")
+    if expected_dim is not None and n != expected_dim:
+        raise ValueError(f"proprioception must have {expected_dim} values, got {n}")
+    if n > limits.MAX_PROPRIO_VALUES:  # before reading them
+        raise ValueError(f"proprioception for step {msg.step_index} has {n} values, expected "
+                         f"1..{limits.MAX_PROPRIO_VALUES}")
+    values = np.frombuffer(msg.values, dtype=np.float64)
+    try:
+        limits.check_proprio(values, env, max_abs)
+    except ValueError as exc:
+        raise ValueError(f"step {msg.step_index}: {exc}") from None
     return values
 
 
@@ -155,12 +169,19 @@ def video_plan_to_msg(
     )
 
 
-def msg_to_video_plan(msg: VideoPlan, expected_size: int | None = None) -> tuple[np.ndarray, int, str, str]:
-    """``(frames (N, H, W, 3) uint8, frame_stride, source, task_id)`` of a VideoPlan."""
+def msg_to_video_plan(msg: VideoPlan, expected_size: int | None = None, horizon: int | None = None,
+                      frameskip: int | None = None) -> tuple[np.ndarray, int, str, str]:
+    """``(frames (N, H, W, 3) uint8, frame_stride, source, task_id)`` of a VideoPlan. With ``horizon`` and
+    ``frameskip`` (its task's) the frame count and stride are checked against them (limits.check_plan_size) before
+    any frame is decoded."""
+    limits.check_text(msg.task_id, "video plan task_id")
+    limits.check_text(msg.source, "video plan source")
     if len(msg.frames) == 0:
         raise ValueError(f"video plan for task {msg.task_id!r} has no frames")
     if msg.frame_stride < 1:
         raise ValueError(f"video plan frame_stride must be >= 1 env step, got {msg.frame_stride}")
+    if horizon is not None and frameskip is not None:
+        limits.check_plan_size(len(msg.frames), msg.frame_stride, horizon, frameskip)
     frames = []
     for index, frame_msg in enumerate(msg.frames):
         try:
@@ -204,6 +225,10 @@ def msg_to_action(msg: ActionCommand) -> np.ndarray:
     n, d = msg.num_actions, msg.action_dim
     if n == 0 or d == 0:
         raise ValueError(f"action command has num_actions={n}, action_dim={d}; both must be > 0")
+    if n > limits.MAX_FRAMESKIP or d > limits.MAX_ACTION_DIM:
+        raise ValueError(f"action command has num_actions={n}, action_dim={d}; at most {limits.MAX_FRAMESKIP} and "
+                         f"{limits.MAX_ACTION_DIM} are accepted")
+    limits.check_text(msg.task_id, "action command task_id")
     if len(msg.actions) != n * d:
         raise ValueError(f"action command has {len(msg.actions)} values, expected num_actions*action_dim = {n}*{d}")
     chunk = np.frombuffer(msg.actions, dtype=np.float32).reshape(n, d)
@@ -242,8 +267,19 @@ def task_to_msg(task: TaskData, stamp: Time | None = None) -> Task:
     )
 
 
-def msg_to_task(msg: Task, expected_size: int | None = None) -> TaskData:
+def msg_to_task(msg: Task, expected_size: int | None = None, max_horizon: int = limits.MAX_HORIZON) -> TaskData:
+    """The TaskData of a Task message; its sizes are checked (limits) before anything else is read."""
+    limits.check_text(msg.task_id, "task_id")
+    limits.check_text(msg.env, "env")
     _check_task(msg.task_id, msg.env, msg.horizon, msg.frameskip)
+    try:
+        limits.check_task_size(msg.horizon, msg.frameskip, max_horizon)
+    except ValueError as exc:
+        raise ValueError(f"task {msg.task_id!r}: {exc}") from None
+    for name in ("start_state", "layout"):
+        if len(getattr(msg, name)) > limits.MAX_STATE_VALUES:
+            raise ValueError(f"task {msg.task_id!r}: {name} has {len(getattr(msg, name))} values, at most "
+                             f"{limits.MAX_STATE_VALUES} are accepted")
     try:
         goal = msg_to_image(msg.goal_image, expected_size)
     except ValueError as exc:

@@ -85,12 +85,23 @@ def run(make_node, args=None) -> int:
 
 
 class Rejections:
-    """Count and log rejected input messages; the count goes into the node's status messages."""
+    """Count and log rejected input messages; the count goes into the node's status messages.
+
+    The reason is cut to limits.MAX_REASON_CHARS (a hostile message can name itself at any length); ``status_count``
+    is the count as a status message's uint32 holds it (it saturates there)."""
 
     def __init__(self, logger) -> None:
         self.logger, self.count, self.last = logger, 0, ""
 
     def __call__(self, what: str, reason: str) -> None:
+        from gvpwm_ros.ros.limits import clip_text
+
         self.count += 1
-        self.last = f"{what}: {reason}"
+        self.last = clip_text(f"{what}: {reason}")
         self.logger.warning(f"rejected {self.last} (rejections so far: {self.count})")
+
+    @property
+    def status_count(self) -> int:
+        from gvpwm_ros.ros.limits import UINT32_MAX
+
+        return min(self.count, UINT32_MAX)

@@ -45,6 +45,8 @@ VIDEO_NODE = (
     Param("taskset_dir", "", "folder of task set files to find tasks in; empty: the shipped sets"),
     Param("split", "val", "shipped task set split to find tasks in (val or test); a task in neither is re-made "
           "from the seed in its id"),
+    Param("max_horizon", 1000, "largest task horizon T served, model steps; a Task beyond it (or with frameskip "
+          "beyond 50) is rejected before any work (re-making a seed task of T = 1000 takes about 10 s)"),
 )
 
 PLANNER_NODE = (
@@ -66,6 +68,11 @@ PLANNER_NODE = (
     Param("prepare", "", "build the planner for this env:horizon (e.g. pusht:25) before subscribing to "
           "observations, so that a compile (preset tuned, or planner_overrides {\"compile\": true}) is done before "
           "sim_node, which waits for this subscription, starts; empty: build it at the first task"),
+    Param("max_horizon", 1000, "largest task horizon T planned for, model steps; a Task beyond it (or with frameskip "
+          "beyond 50) is rejected before any allocation"),
+    Param("max_proprio_abs", 10000.0, "largest absolute proprioceptive value accepted, env units (Push-T positions "
+          "are 0..512, velocities within +-5000); a Proprioception beyond it, non-finite or not of the env's "
+          "dimension (Push-T 4, Wall 2) is rejected"),
 )
 
 RECORDER = (

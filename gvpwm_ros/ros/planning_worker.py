@@ -23,29 +23,33 @@ HISTORY = 3  # observations the planner is given, as gvpwm_ros.eval.episode.run_
 
 
 class StampPairs:
-    """Observation images and proprioception meet here, matched by their header stamp (nanoseconds)."""
+    """Observation images and proprioception meet here, matched by their header stamp (nanoseconds).
+
+    At most ``keep`` halves wait for their partner; beyond that the one that arrived first goes (by arrival, not by
+    stamp: halves stamped far in the future or the past must not stay and push out the current ones)."""
 
     def __init__(self, keep: int = 8) -> None:
         self.keep, self.halves = keep, {}
 
     def add(self, stamp_ns: int, kind: str, value) -> dict | None:
         """Add one half; the pair ({kind: value} of both kinds) once both arrived, else None."""
-        half = self.halves.setdefault(stamp_ns, {})
+        half = self.halves.pop(stamp_ns, {})  # re-inserted: the newest arrival
         half[kind] = value
-        for old in sorted(self.halves)[: -self.keep]:  # halves whose partner never came
-            del self.halves[old]
-        return self.halves.pop(stamp_ns) if len(half) == 2 else None
+        if len(half) == 2:
+            return half
+        self.halves[stamp_ns] = half
+        while len(self.halves) > self.keep:  # halves whose partner never came, oldest arrival first
+            del self.halves[next(iter(self.halves))]
+        return None
 
 
 def align_plan(frames: np.ndarray, stride: int, horizon: int, frameskip: int) -> np.ndarray:
     """A received video plan as PlanningProblem.video_plan: (T + 1) frames at the frame skip. It must span the task
     exactly, start to goal (T x frameskip env steps); ValueError otherwise."""
+    from gvpwm_ros.ros.limits import check_plan_size
     from gvpwm_ros.video.align import temporal_align
 
-    need, span = horizon * frameskip, (len(frames) - 1) * stride
-    if span != need:
-        raise ValueError(f"{len(frames)} frames {stride} env steps apart span {span} env steps; the task needs "
-                         f"exactly T x frameskip = {need}")
+    check_plan_size(len(frames), stride, horizon, frameskip)
     return temporal_align(frames, stride, frameskip, horizon)
 
 
@@ -73,7 +77,14 @@ class ObservationHistory:
         self.actions: dict[int, np.ndarray] = {}
 
     def add_observation(self, step: int, pixels: np.ndarray, proprio: np.ndarray) -> None:
-        self.pixels[step], self.proprio[step] = np.array(pixels), np.asarray(proprio, dtype=np.float64)
+        """Keep the observation of ``step``; ValueError (nothing kept) when its image or proprioception has another
+        shape than those already held (they could not be stacked into one History)."""
+        pixels, proprio = np.array(pixels), np.asarray(proprio, dtype=np.float64)
+        for name, table, value in (("image", self.pixels, pixels), ("proprioception", self.proprio, proprio)):
+            other = next((v for s, v in table.items() if s != step), None)
+            if other is not None and other.shape != value.shape:
+                raise ValueError(f"{name} of step {step} has shape {value.shape}, the history holds {other.shape}")
+        self.pixels[step], self.proprio[step] = pixels, proprio
         self._forget(step)
 
     def add_action(self, step: int, chunk: np.ndarray) -> None:
@@ -193,10 +204,12 @@ class PlanningWorker:
             self._spec, self._job = spec, None
             self._lock.notify()
 
-    def submit(self, job: Job) -> None:
+    def submit(self, job: Job) -> Job | None:
+        """Queue ``job``; returns the job it replaced (one that was waiting, never to be run), else None."""
         with self._lock:
-            self._job = job
+            replaced, self._job = self._job, job
             self._lock.notify()
+        return replaced
 
     def current_generation(self) -> int | None:
         with self._lock:

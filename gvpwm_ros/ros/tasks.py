@@ -33,10 +33,31 @@ def task_from_seed(env: str, horizon: int, seed: int, frameskip: int = 5) -> Tas
     return task
 
 
+def taskset_size(env: str, horizon: int, taskset_dir: str = "", split: str = "val") -> int:
+    """The number of tasks in the task set <env>_T<horizon>; ValueError when there is no such set."""
+    try:
+        return len(_taskset(env, horizon, taskset_dir, split))
+    except FileNotFoundError as exc:
+        raise ValueError(f"no task set {env}_T{horizon} ({split} split{', ' + taskset_dir if taskset_dir else ''}): "
+                         f"{exc}") from None
+
+
+def task_set_index(episode: int, task_index: int, size: int, wrap: bool = False) -> int:
+    """The task set index of episode ``episode`` (0-based) from ``task_index``: ``task_index + episode``, modulo the
+    set's ``size`` with ``wrap`` (no episode limit: the set starts again), else ValueError beyond the set."""
+    index = task_index + episode
+    if wrap and size > 0 and 0 <= task_index < size:
+        return index % size
+    if not 0 <= index < size:
+        raise ValueError(f"task index {index} is outside the task set ({size} tasks)")
+    return index
+
+
 def pick_task(env: str, horizon: int, episode: int, taskset_dir: str = "", task_index: int = 0,
-              seed: int = -1, split: str = "val") -> Task:
-    """Episode ``episode`` (0-based): task ``task_index + episode`` of the set, or made from ``seed + episode``
-    (the next suitable seed when one is unsuitable)."""
+              seed: int = -1, split: str = "val", wrap: bool = False) -> Task:
+    """Episode ``episode`` (0-based): task ``task_index + episode`` of the set (with ``wrap``, modulo its size:
+    past its end the set starts again), or made from ``seed + episode`` (the next suitable seed when one is
+    unsuitable)."""
     if seed >= 0:
         s = seed + episode
         for candidate in range(s, s + 50):
@@ -46,10 +67,10 @@ def pick_task(env: str, horizon: int, episode: int, taskset_dir: str = "", task_
                 continue
         raise ValueError(f"no suitable {env} T={horizon} task in seeds {s}..{s + 49}")
     tasks = _taskset(env, horizon, taskset_dir, split)
-    index = task_index + episode
-    if not 0 <= index < len(tasks):
-        raise ValueError(f"task index {index} is outside the task set {env}_T{horizon} ({len(tasks)} tasks)")
-    return tasks[index]
+    try:
+        return tasks[task_set_index(episode, task_index, len(tasks), wrap)]
+    except ValueError as exc:
+        raise ValueError(f"{env}_T{horizon}: {exc}") from None
 
 
 def find_task(task_id: str, env: str, horizon: int, taskset_dir: str = "", split: str = "val") -> Task:
