@@ -8,8 +8,6 @@ shipped checkpoint is not needed): what is checked is the plumbing, not the plan
 
 from __future__ import annotations
 
-import os
-import signal
 import subprocess
 import sys
 import time
@@ -21,120 +19,40 @@ import torch
 import yaml
 
 from gvpwm_ros.ros.graph import TOPICS
+from gvpwm_ros.ros.harness import (HORIZON, OVERRIDES, REPO, Participant, graph_params, make_assets,  # noqa: F401
+                                   start_node, stop_node)  # REPO, start_node: for the other test modules
 
-REPO = Path(__file__).resolve().parents[1]
-OVERRIDES = {"I_alm": 2, "O_alm": 2, "C": 8}  # a cheap GVP-WM; deterministic like the paper's
-HORIZON = 3
 GVPWM = [sys.executable, "-c", "import sys; from gvpwm_ros.cli import main; sys.exit(main())"]  # the gvpwm command
 
 
-# --- fixtures: a task set and a world model of the test's own -------------------------------------------------
+# --- fixtures: a task set and a world model of the test's own (gvpwm_ros.ros.harness) ---------------------------
 @pytest.fixture(scope="module")
 def assets(tmp_path_factory):
     """(taskset folder, world-model checkpoint): one 3-step Push-T task and a small random world model."""
-    from gvpwm_ros.data.tasks import make_taskset, save_taskset, taskset_path
-    from gvpwm_ros.world_model.config import WorldModelConfig
-    from gvpwm_ros.world_model.model import WorldModel, save_checkpoint
-
-    folder = tmp_path_factory.mktemp("ros_assets")
-    save_taskset(make_taskset("pusht", HORIZON, n=1, progress=False), taskset_path("pusht", HORIZON, folder))
-    torch.manual_seed(0)
-    model = WorldModel(WorldModelConfig(resolution=64, keypoints=4, encoder_channels=16, hidden=32, layers=1))
-    with torch.no_grad():  # the predictor's output layer starts at zero: perturb it, or every action is 0
-        for p in model.predictor.parameters():
-            p.add_(0.1 * torch.randn_like(p))
-    save_checkpoint(model, folder / "wm.pt")
-    return folder, folder / "wm.pt"
+    return make_assets(tmp_path_factory.mktemp("ros_assets"), HORIZON)
 
 
 def node_params(assets, **changes) -> dict:
-    folder, checkpoint = assets
-    params = {
-        "sim_node": {"env": "pusht", "horizon": HORIZON, "taskset_dir": str(folder), "start_delay_s": 0.5},
-        "video_node": {"source": "oracle", "taskset_dir": str(folder)},
-        "planner_node": {"method": "gvpwm", "world_model": str(checkpoint), "planner_overrides": OVERRIDES},
-    }
-    for name, values in changes.items():
-        params[name].update(values)
-    return params
+    return graph_params(assets, HORIZON, **changes)
 
 
 # --- processes ---------------------------------------------------------------------------------------------------
-def start_node(name: str, params: dict, env: dict, log: Path) -> subprocess.Popen:
-    """One node as its own process, parameters given as a ROS parameter file (as gvpwm launch does)."""
-    from gvpwm_ros.ros.params import validate
-    from gvpwm_ros.ros.node_params import NODES
-
-    params_file = log.with_suffix(".yaml")
-    params_file.write_text(yaml.safe_dump({"/**": {"ros__parameters": validate(name, NODES[name], params)}}))
-    return subprocess.Popen([sys.executable, str(REPO / name / f"{name}.py"), "--ros-args", "--params-file",
-                             str(params_file)], env=env, stdout=log.open("w"), stderr=subprocess.STDOUT)
-
-
 def stop(process: subprocess.Popen, timeout: float = 10.0) -> int:
-    if process.poll() is None:
-        process.send_signal(signal.SIGINT)
-        try:
-            process.wait(timeout)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
-            pytest.fail(f"process {process.args[1]} did not exit within {timeout} s of SIGINT")
-    return process.returncode
+    try:
+        return stop_node(process, timeout)
+    except TimeoutError as exc:
+        pytest.fail(str(exc))
 
 
-class Probe:
-    """The test's own participant in the graph: records what arrives, publishes what the test sends."""
+class Probe(Participant):
+    """The test's own participant in the graph (gvpwm_ros.ros.harness.Participant), its environment variables
+    set for the test only."""
 
     def __init__(self, env: dict, monkeypatch) -> None:
-        import rclpy
-        from rclpy.executors import SingleThreadedExecutor
-
         for key in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_LOG_DIR"):
             monkeypatch.setenv(key, env[key])
         monkeypatch.delenv("ROS_LOCALHOST_ONLY", raising=False)
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=int(env["ROS_DOMAIN_ID"]))
-        self.node = rclpy.create_node(f"probe_{os.getpid()}", context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.received: dict[str, list] = {}
-        self.publishers: dict[str, object] = {}
-
-    def listen(self, *names: str) -> None:
-        from gvpwm_ros.ros.graph import message_class, qos_profile
-
-        for name in names:
-            self.received[name] = []
-            topic = TOPICS[name]
-            self.node.create_subscription(message_class(topic.type), name, self.received[name].append,
-                                          qos_profile(topic))
-
-    def advertise(self, name: str, msg_type) -> None:
-        from gvpwm_ros.ros.graph import qos_profile
-
-        if name not in self.publishers:
-            self.publishers[name] = self.node.create_publisher(msg_type, name, qos_profile(TOPICS[name]))
-
-    def publish(self, name: str, msg) -> None:
-        self.advertise(name, type(msg))
-        self.publishers[name].publish(msg)
-
-    def spin_until(self, condition, timeout: float, what: str, processes=()) -> None:
-        deadline = time.monotonic() + timeout
-        while not condition():
-            for p in processes:
-                assert p.poll() is None, f"{p.args[1]} exited with {p.returncode} while waiting for {what}"
-            if time.monotonic() > deadline:
-                pytest.fail(f"timed out after {timeout} s waiting for {what}")
-            self.executor.spin_once(timeout_sec=0.05)
-
-    def now(self):
-        return self.node.get_clock().now().to_msg()
-
-    def close(self) -> None:
-        self.node.destroy_node()
-        self.context.try_shutdown()
+        super().__init__(env)
 
 
 @pytest.fixture
@@ -206,6 +124,8 @@ def test_lockstep_episode_matches_the_in_process_evaluation(assets, ros_env, tmp
     assert record.status.position_error == pytest.approx(reference["position_error"], rel=1e-6)
 
     result = analyze(bag, tmp_path / "analysis")
+    assert result["recording"]["lost"] == 0, result["recording_summary"]  # sequence numbers without a gap
+    assert "; lost 0 messages" in run.stdout
     summary = result["episodes"][0]
     assert summary["success"] == reference["success"] and summary["steps_executed"] == HORIZON
     assert Path(summary["plot"]).stat().st_size > 0 and Path(summary["video"]).stat().st_size > 0

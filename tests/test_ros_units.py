@@ -178,15 +178,56 @@ def test_realtime_holds_the_latest_commands_last_action(task):
     assert episode.held == 3
 
 
+def _doc_parameter_rows(doc: str) -> dict[str, dict[str, str]]:
+    """node -> {parameter: default as written} from the tables under '### <node>' of the doc's '## Parameters'."""
+    section = doc.split("\n## Parameters\n", 1)[1].split("\n## ", 1)[0]
+    rows = {}
+    for block in section.split("\n### ")[1:]:
+        name, _, body = block.partition("\n")
+        cells = [line.split("|")[1:3] for line in body.splitlines() if line.startswith("| `")]
+        rows[name.strip()] = {c[0].strip().strip("`"): c[1].strip().strip("`") for c in cells}
+    return rows
+
+
 def test_interfaces_doc_names_every_topic_and_parameter():
+    """The doc's parameter tables list exactly the declared parameters of every node, with their defaults and
+    descriptions: they are generated from gvpwm_ros/ros/node_params.py (a missing or stale row fails)."""
+    import json
     from pathlib import Path
 
     from gvpwm_ros.ros.graph import TOPICS
+    from gvpwm_ros.ros.params import doc_tables
 
     doc = (Path(__file__).resolve().parents[1] / "docs" / "interfaces.md").read_text()
     missing = [f"topic {t}" for t in TOPICS if f"| `{t}` |" not in doc]
-    missing += [f"{n}.{p.name}" for n, spec in NODES.items() for p in spec if f"| `{p.name}` |" not in doc]
     assert not missing, f"docs/interfaces.md lacks {missing}"
+    documented = _doc_parameter_rows(doc)
+    declared = {n: {p.name: json.dumps(p.default) for p in spec} for n, spec in NODES.items()}
+    assert set(documented) == set(declared), f"parameter sections {sorted(documented)}, nodes {sorted(declared)}"
+    wrong = [f"{n}.{name}: documented {documented[n].get(name, 'nothing')}, declared {declared[n].get(name, 'none')}"
+             for n in declared for name in sorted(set(declared[n]) | set(documented[n]))
+             if documented[n].get(name) != declared[n].get(name)]
+    assert not wrong, f"docs/interfaces.md's parameter tables are not the declared parameters: {wrong}"
+    assert doc_tables(doc, NODES) == doc, ("a parameter description in docs/interfaces.md differs from "
+                                           "gvpwm_ros/ros/node_params.py; regenerate the tables with "
+                                           "python -m gvpwm_ros.ros.node_params docs/interfaces.md")
+
+
+def test_doc_tables_replace_each_node_table_and_refuse_a_missing_or_stale_section():
+    from gvpwm_ros.ros.params import Param, describe, doc_tables
+
+    nodes = {"a": (Param("x", 1, "the x of a, in units"),), "b": (Param("y", "", "the y of b, in units"),)}
+    text = ("# Doc\n\n## Parameters\n\nintro\n\n### a\n\n| Parameter | Default | Description |\n|---|---|---|\n"
+            "| `old` | `2` | gone |\n\ntext after\n\n### b\n\n| Parameter |\n\n## Running\n\n| `x` | kept |\n")
+    out = doc_tables(text, nodes)
+    assert describe(nodes["a"]) + "\n\ntext after" in out and describe(nodes["b"]) + "\n\n## Running" in out
+    assert "| `old` |" not in out and out.endswith("## Running\n\n| `x` | kept |\n") and doc_tables(out, nodes) == out
+    with pytest.raises(ValueError, match="no '### b' section"):
+        doc_tables(text.replace("### b", "#### b"), nodes)
+    with pytest.raises(ValueError, match=r"sections of no node: \['c'\]"):
+        doc_tables(text.replace("## Running", "### c\n\n| t |\n\n## Running"), nodes)
+    with pytest.raises(ValueError, match="'### b' has no parameter table"):
+        doc_tables(text.replace("| Parameter |\n\n## Running", "\n## Running"), nodes)
 
 
 def test_worker_prepares_a_problem_at_once_and_reports_a_failed_build_once():

@@ -19,11 +19,12 @@ def main(args: argparse.Namespace) -> int:
 
     result = analyze(args.bag, args.out, video=not args.no_video, plots=not args.no_plots)
     if not result["episodes"]:
-        raise ValueError(f"{args.bag} holds no episode (no message on task)")
+        raise ValueError(f"{args.bag} holds no episode (no message on task); {result['recording_summary']}")
     for summary in result["episodes"]:
         print(describe(summary))
         for key in ("plot", "video"):
             if key in summary:
                 print(f"  {key}: {summary[key]}")
     print(f"success rate {result['success_rate']:.2f} over {len(result['episodes'])} episode(s)")
+    print(result["recording_summary"])
     return 0

@@ -300,7 +300,8 @@ def describe(summary: dict) -> str:
 
 def analyze(bag: str | Path, out: str | Path | None = None, video: bool = True, plots: bool = True) -> dict:
     """Write analysis.json, per episode a plot and a still (PNG) and a video (H.264 MP4, episode_video), into
-    ``out``; return the summary."""
+    ``out``; return the summary. ``recording`` holds the recorder's loss count per topic and publisher
+    (gvpwm_ros.ros.losses, from metadata.yaml), ``recording_summary`` it in one line."""
     from gvpwm_ros.video.io import write_video
 
     bag = Path(bag)
@@ -324,7 +325,13 @@ def analyze(bag: str | Path, out: str | Path | None = None, video: bool = True, 
                 cv2.imwrite(str(out / f"{stem}_strip.png"), cv2.cvtColor(strip, cv2.COLOR_RGB2BGR))
                 summary["strip"] = str(out / f"{stem}_strip.png")
         summaries.append(summary)
+    from gvpwm_ros.ros.losses import read_losses
+
+    ledger = read_losses(bag)
     result = {"bag": str(bag), "episodes": summaries,
-              "success_rate": float(np.mean([s["success"] for s in summaries])) if summaries else None}
+              "success_rate": float(np.mean([s["success"] for s in summaries])) if summaries else None,
+              "recording": ledger.to_dict() if ledger is not None else None,
+              "recording_summary": ("recorder " + ledger.summary()) if ledger is not None else
+              "no loss count in the bag (not recorded by gvpwm record)"}
     (out / "analysis.json").write_text(json.dumps(result, indent=1))
     return result

@@ -86,3 +86,32 @@ def describe(spec: tuple[Param, ...]) -> str:
     rows = ["| Parameter | Default | Description |", "|---|---|---|"]
     rows += [f"| `{p.name}` | `{json.dumps(p.default)}` | {p.description} |" for p in spec]
     return "\n".join(rows)
+
+
+def doc_tables(text: str, nodes: dict[str, tuple[Param, ...]], section: str = "## Parameters") -> str:
+    """``text`` (a Markdown document) with the table under each ``### <node>`` heading of its ``section`` replaced
+    by ``describe`` of that node's table: the document's parameter tables generated from the one source.
+
+    ValueError when the section, or a node's heading or table in it, is missing, or the section has a heading of a
+    node that ``nodes`` does not name (a stale one)."""
+    lines = text.split("\n")
+    try:
+        start = lines.index(section)
+    except ValueError:
+        raise ValueError(f"no {section!r} section") from None
+    end = next((i for i in range(start + 1, len(lines)) if lines[i].startswith("## ")), len(lines))
+    headings = {lines[i][4:].strip(): i for i in range(start, end) if lines[i].startswith("### ")}
+    stale = sorted(set(headings) - set(nodes))
+    if stale:
+        raise ValueError(f"{section} has sections of no node: {stale}")
+    for name in sorted(nodes, key=lambda n: -headings.get(n, -1)):  # bottom up: earlier indices stay valid
+        if name not in headings:
+            raise ValueError(f"{section} has no '### {name}' section")
+        first = next((i for i in range(headings[name] + 1, end) if lines[i].startswith("|")), None)
+        if first is None or any(lines[i].startswith("### ") for i in range(headings[name] + 1, first)):
+            raise ValueError(f"'### {name}' has no parameter table")
+        last = first
+        while last + 1 < end and lines[last + 1].startswith("|"):
+            last += 1
+        lines[first:last + 1] = describe(nodes[name]).split("\n")
+    return "\n".join(lines)

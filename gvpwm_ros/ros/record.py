@@ -7,11 +7,18 @@ subscribed from the start with their own QoS (latched ones transient local); fur
 are found every discover_s. SIGINT and SIGTERM end the recording: what already arrived is drained from the
 middleware for a moment, then the bag is closed (index and metadata written), so nothing received is lost.
 
+What was not received is counted: each message comes with its publisher's gid and publication sequence number
+(gvpwm_ros.ros.take), a gap in one publisher's numbers is that many messages lost (gvpwm_ros.ros.losses). The
+counts per topic and publisher go into metadata.yaml (custom_data, key gvpwm_ros.recorder.losses, JSON), a warning
+into the log as losses happen, and the total into the exit line. Each subscription keeps `depth` messages (1000)
+for the recorder while it writes, and every ready subscription is emptied at once (up to 2000 messages).
+
     python -m gvpwm_ros.ros.record --ros-args -p bag:=bags/run1      (gvpwm record --bag bags/run1)
 """
 
 from __future__ import annotations
 
+import json
 import signal
 import sys
 import time
@@ -20,11 +27,14 @@ from pathlib import Path
 
 from gvpwm_ros.ros.environment import apply_to_current_process
 from gvpwm_ros.ros.graph import TOPICS, message_class, qos_profile
+from gvpwm_ros.ros.losses import KEY as LOSSES_KEY
+from gvpwm_ros.ros.losses import LossLedger
 from gvpwm_ros.ros.node import dump_stacks_on_sigusr1
 from gvpwm_ros.ros.node_params import RECORDER
 
 IGNORED = ("/rosout", "/parameter_events")
 DRAIN_S = 0.3  # after the stop signal: spin until nothing arrived for this long (at most 10x)
+LOSS_REPORT_S = 2.0  # at most one warning about new losses this often
 
 
 def typestore():
@@ -51,9 +61,16 @@ class Recorder:
         from rosbags.rosbag2 import StoragePlugin, Writer
 
         from gvpwm_ros.ros.params import declare
+        from gvpwm_ros.ros.take import RawTaker
 
         self.node = Node("recorder")
         p = declare(self.node, RECORDER)
+        if p.depth < 1:
+            raise ValueError(f"recorder: depth must be >= 1, got {p.depth}")
+        self.depth = p.depth
+        self.taker = RawTaker()
+        self.drains: dict = {}  # Subscription -> handler(data, sequence, gid), for the draining executor
+        self.ledger, self.reported_lost = LossLedger(), 0
         self.store = typestore()
         self.path = Path(p.bag) if p.bag else default_bag()
         if self.path.exists():
@@ -70,17 +87,48 @@ class Recorder:
             self.subscribe(self.node.resolve_topic_name(name), topic.type, qos_profile(topic))
         if p.discover_s > 0 and not p.topics:
             self.node.create_timer(p.discover_s, self.discover)
-        self.node.get_logger().info(f"recording {len(self.connections)} topics into {self.path}")
+        self.node.create_timer(LOSS_REPORT_S, self.report_losses)
+        counting = ("per publisher gid" if self.taker.available else
+                    f"per topic only: no publisher gid ({self.taker.reason})")
+        self.node.get_logger().info(f"recording {len(self.connections)} topics into {self.path} (depth {self.depth}; "
+                                    f"losses counted from sequence numbers {counting})")
 
     def subscribe(self, topic: str, type_name: str, qos) -> None:
+        from rclpy.qos import HistoryPolicy, QoSProfile
+
         connection = self.writer.add_connection(topic, type_name, typestore=self.store)
         self.connections[topic] = connection
+        self.ledger.add_topic(topic)
+        ledger, writer = self.ledger, self.writer
 
-        def write(data: bytes) -> None:
-            self.writer.write(connection, time.time_ns(), data)
+        def handle(data: bytes, sequence: int | None, gid: str | None) -> None:
+            writer.write(connection, time.time_ns(), data)
+            ledger.add(topic, gid, sequence, lambda: self.publisher_node(topic, gid))
             self.last_message = time.monotonic()
 
-        self.node.create_subscription(message_class(type_name), topic, write, qos, raw=True)
+        def callback(data: bytes, info: dict) -> None:  # rclpy's take (no draining executor): no gid
+            handle(data, info.get("publication_sequence_number"), None)
+
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self.depth, reliability=qos.reliability,
+                         durability=qos.durability)
+        subscription = self.node.create_subscription(message_class(type_name), topic, callback, qos, raw=True)
+        self.drains[subscription] = handle
+
+    def publisher_node(self, topic: str, gid: str | None) -> str:
+        """The node of the publisher ``gid`` of ``topic`` ("" if the graph does not list it, or no gid)."""
+        if gid is None:
+            return ""
+        for info in self.node.get_publishers_info_by_topic(topic):
+            if bytes(info.endpoint_gid)[: len(gid) // 2].hex() == gid:
+                return f"{info.node_namespace.rstrip('/')}/{info.node_name}"
+        return ""
+
+    def report_losses(self) -> None:
+        lost = self.ledger.lost
+        if lost > self.reported_lost:
+            self.node.get_logger().warning(f"{lost - self.reported_lost} more message(s) lost; so far "
+                                           f"{self.ledger.summary()} (publication sequence number gaps)")
+            self.reported_lost = lost
 
     def discover(self) -> None:
         """Topics under the namespace that the table does not name (e.g. a user's extra publisher)."""
@@ -96,22 +144,26 @@ class Recorder:
                 continue  # a type rosbags does not know: cannot write its schema
             infos = self.node.get_publishers_info_by_topic(topic)
             latched = any(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
-            qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+            qos = QoSProfile(depth=self.depth, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
             self.subscribe(topic, type_name, qos)
             self.node.get_logger().info(f"recording {topic} ({type_name}) too")
 
     def close(self) -> None:
         counts = {t: self.writer.counts[c.id] for t, c in self.connections.items()}
+        self.writer.set_custom_data(LOSSES_KEY, json.dumps(self.ledger.to_dict(), separators=(",", ":")))
         self.writer.close()
-        print(f"recorder: wrote {sum(counts.values())} messages on {len(counts)} topics to {self.path}", flush=True)
+        self.taker.close()
+        print(f"recorder: wrote {sum(counts.values())} messages on {len(counts)} topics to {self.path}; "
+              f"{self.ledger.summary()}", flush=True)
 
 
 def main(args=None) -> int:
     apply_to_current_process()
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
+
+    from gvpwm_ros.ros.take import make_draining_executor
 
     stop = []
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)  # our handlers: drain before closing
@@ -121,7 +173,7 @@ def main(args=None) -> int:
     recorder = None
     try:
         recorder = Recorder()
-        executor = SingleThreadedExecutor()
+        executor = make_draining_executor(recorder.taker, recorder.drains)
         executor.add_node(recorder.node)
         while not stop:
             executor.spin_once(timeout_sec=0.1)
