@@ -2,8 +2,13 @@
 
 Built-in sources (oracle, MB-k, synthetic corruptions) replay the task's expert segment, found by its id in the
 task set (gvpwm_ros.ros.tasks), and publish its env-step frames (frame_stride 1). source "file" imports
-video_file (gvpwm_ros.video.load_video_plan) and publishes it aligned to the task's frame skip. A task beyond the
-limits (horizon above max_horizon, gvpwm_ros.ros.limits) or one it cannot serve is rejected: logged and counted.
+video_file (gvpwm_ros.video.load_video_plan; a folder written by `gvpwm video generate`: its file for the task's
+id) and publishes it aligned to the task's frame skip. source "generated" never looks the task up: it renders the
+start observation from the Task's start_state (and Wall's layout) through the env, as sim_node's first
+observation, generates the plan from it and the Task's goal image with the `generator` checkpoint
+(gvpwm_ros.video.generator), and publishes it aligned to the frame skip; a simulator's own tasks (any id) get a
+plan, a Task without a start_state is rejected. A task beyond the limits (horizon above max_horizon,
+gvpwm_ros.ros.limits) or one it cannot serve is rejected: logged and counted.
 
     python video_node/video_node.py --ros-args -p source:=mb5
 """
@@ -11,6 +16,7 @@ limits (horizon above max_horizon, gvpwm_ros.ros.limits) or one it cannot serve 
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 from gvpwm_msgs.msg import Task, VideoPlan
 from rclpy.node import Node
@@ -21,6 +27,7 @@ from gvpwm_ros.ros.node_params import VIDEO_NODE
 from gvpwm_ros.ros.params import declare
 from gvpwm_ros.ros.tasks import find_task
 from gvpwm_ros.video import SOURCES, load_video_plan, make_video_plan
+from gvpwm_ros.video.generator.files import INDEX, noise_seed, plan_file
 
 
 class VideoNode(Node):
@@ -31,6 +38,8 @@ class VideoNode(Node):
         if self.p.source not in (*SOURCES, "file") or (self.p.source == "file") != bool(self.p.video_file):
             raise ValueError(f"source must be one of {', '.join(SOURCES)} or file (which, and only which, needs "
                              f"video_file); got source {self.p.source!r}, video_file {self.p.video_file!r}")
+        if self.p.generator and self.p.source != "generated":
+            raise ValueError(f"generator is a parameter of source generated, not {self.p.source!r}")
         self.rejections, self.episode = node.Rejections(self.get_logger()), None
         self.plan_pub = self.create_publisher(VideoPlan, "video_plan", qos.LATCHED)
         self.create_subscription(Task, "task", self.on_task, qos.LATCHED)
@@ -54,14 +63,31 @@ class VideoNode(Node):
     def make_plan(self, task: convert.TaskData):
         p = self.p
         if p.source == "file":
-            plan = load_video_plan(p.video_file, task.horizon, task.frameskip, p.resolution, task_id=task.task_id)
+            path = p.video_file
+            if Path(path).is_dir() and (Path(path) / INDEX).is_file():  # gvpwm video generate: one file per task
+                path = plan_file(path, task.task_id)
+            plan = load_video_plan(path, task.horizon, task.frameskip, p.resolution, task_id=task.task_id)
             return plan.frames, task.frameskip, plan.source  # aligned: a generated video's stride is fractional
+        if p.source == "generated":
+            return self.generate(task), task.frameskip, "generated"
         library_task = find_task(task.task_id, task.env, task.horizon, p.taskset_dir, p.split)
         severity = None if p.severity < 0 else p.severity
         plan = make_video_plan(library_task, p.source, p.resolution, task.frameskip, severity, p.seed)
         if float(plan.frame_stride).is_integer():
             return plan.raw_frames, int(plan.frame_stride), plan.source
         return plan.frames, task.frameskip, plan.source
+
+    def generate(self, task: convert.TaskData):
+        """The generated plan from the Task alone (its start state rendered, its goal image), aligned."""
+        from gvpwm_ros.video.generator.pipeline import align_to_steps
+        from gvpwm_ros.video.generator.plan import generate_frames, render_state
+
+        if task.start_state is None or len(task.start_state) == 0:
+            raise ValueError("source generated needs the Task's start_state (its start image is rendered from it)")
+        start = render_state(task.env, task.start_state, self.p.resolution, task.layout)
+        frames = generate_frames(start, task.goal_image, task.horizon, task.frameskip, task.env, self.p.generator,
+                                 noise_seed(self.p.seed))
+        return align_to_steps(frames, task.horizon, task.frameskip, task.frameskip)
 
 
 if __name__ == "__main__":

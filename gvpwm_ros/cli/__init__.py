@@ -19,7 +19,8 @@ import importlib
 import sys
 from types import ModuleType
 
-VERBS = ("data", "train", "distill-encoder", "wm-eval", "wm-average", "train-idm", "eval", "launch", "record", "analyze")
+VERBS = ("data", "train", "distill-encoder", "wm-eval", "wm-average", "train-idm", "video", "eval", "launch", "record",
+         "analyze")
 
 
 def _load(verb: str) -> ModuleType:

@@ -17,24 +17,26 @@ HISTORY = 3
 
 
 def make_problem(task: Task, source: str, resolution: int, severity: float | None = None,
-                 seed: int = 0) -> PlanningProblem:
-    """The planner's view of a task: goal image, horizon and (unless source is 'none') a video plan."""
+                 seed: int = 0, generator: str = "") -> PlanningProblem:
+    """The planner's view of a task: goal image, horizon and (unless source is 'none') a video plan; `generator`:
+    the checkpoint of source 'generated' (empty: the shipped one)."""
     video = None
     if source != "none":
         from gvpwm_ros.video.sources import make_video_plan
 
-        video = make_video_plan(task, source, resolution, task.frameskip, severity=severity, seed=seed).frames
+        video = make_video_plan(task, source, resolution, task.frameskip, severity=severity, seed=seed,
+                                generator=generator).frames
     return PlanningProblem(goal_image=task.goal_image(resolution), horizon=task.horizon, video_plan=video,
                            task_id=task.task_id)
 
 
 def run_episode(task: Task, planner: Planner, source: str = "oracle", resolution: int = 64,
                 severity: float | None = None, seed: int = 0, keep_frames: bool = False,
-                method: str | None = None) -> dict:
+                method: str | None = None, generator: str = "") -> dict:
     """Execute the planner for task.horizon model steps and return the episode's record (JSON-ready)."""
     env = task.make_env(resolution)
     k = task.frameskip
-    problem = make_problem(task, source, resolution, severity, seed)
+    problem = make_problem(task, source, resolution, severity, seed, generator)
     planner.reset(problem)
     obs = env.observe()
     pixels, proprio, actions = [obs["pixels"]], [obs["proprio"]], []

@@ -36,11 +36,14 @@ SIM_NODE = (
 
 VIDEO_NODE = (
     Param("source", "oracle", "video plan source: a name of gvpwm_ros.video.SOURCES (oracle, mb3, mb5, mb10, "
-          "teleport, bilocation, morph, rigid_violation) or file"),
+          "teleport, bilocation, morph, rigid_violation, generated) or file"),
     Param("severity", -1.0, "corruption severity in [0, 1] for the synthetic sources; -1: the source's default"),
-    Param("seed", 0, "seed of the source's random choices"),
+    Param("seed", 0, "seed of the source's random choices (generated: of its noise)"),
     Param("video_file", "", "source file: a video (.mp4, ...), .npz/.npy frames or a folder of PNGs, spanning "
-          "the task from start to goal"),
+          "the task from start to goal; or a folder written by gvpwm video generate (index.json), whose file for "
+          "the task's id is used"),
+    Param("generator", "", "source generated: the video generator checkpoint (.pt); empty: the shipped "
+          "gvpwm_ros/checkpoints/<env>_videogen.pt"),
     Param("resolution", 64, "side of the published frames, pixels (the observation size)"),
     Param("taskset_dir", "", "folder of task set files to find tasks in; empty: the shipped sets"),
     Param("split", "val", "shipped task set split to find tasks in (val or test); a task in neither is re-made "
@@ -66,8 +69,9 @@ PLANNER_NODE = (
           "lockstep sim_node re-sends unanswered observations"),
     Param("publish_imagined", False, "publish the decoded imagined frames of each GVP-WM solve on imagined"),
     Param("prepare", "", "build the planner for this env:horizon (e.g. pusht:25) before subscribing to "
-          "observations, so that a compile (preset tuned, or planner_overrides {\"compile\": true}) is done before "
-          "sim_node, which waits for this subscription, starts; empty: build it at the first task"),
+          "observations, so that its compile (the default tuned preset compiles; preset paper does not unless "
+          "planner_overrides sets {\"compile\": true}) is done before sim_node, which waits for this "
+          "subscription, starts; empty: build it at the first task"),
     Param("max_horizon", 1000, "largest task horizon T planned for, model steps; a Task beyond it (or with frameskip "
           "beyond 50) is rejected before any allocation"),
     Param("max_proprio_abs", 10000.0, "largest absolute proprioceptive value accepted, env units (Push-T positions "
@@ -79,6 +83,40 @@ RECORDER = (
     Param("bag", "", "output bag folder (must not exist); empty: bags/<date>-<time>"),
     Param("topics", "", "comma-separated topics to record; empty: every topic of the graph (gvpwm_ros.ros.graph)"),
     Param("discover_s", 0.5, "how often to look for further topics in the node's namespace, seconds (0: never)"),
+    Param("depth", 1000, "history depth (KEEP_LAST) of each subscription, messages: what the middleware holds for "
+          "the recorder while it writes (the topic's reliability and durability are kept); a burst beyond it is "
+          "lost, counted per publisher and reported"),
 )
 
 NODES = {"sim_node": SIM_NODE, "video_node": VIDEO_NODE, "planner_node": PLANNER_NODE, "recorder": RECORDER}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Rewrite the parameter tables of docs/interfaces.md from these tables (--check: only say if they differ).
+
+        python -m gvpwm_ros.ros.node_params docs/interfaces.md [--check]
+    """
+    import argparse
+    from pathlib import Path
+
+    from gvpwm_ros.ros.params import doc_tables
+
+    parser = argparse.ArgumentParser(prog="python -m gvpwm_ros.ros.node_params", description=main.__doc__)
+    parser.add_argument("doc", type=Path, help="the Markdown file with a '## Parameters' section (docs/interfaces.md)")
+    parser.add_argument("--check", action="store_true", help="exit 1 if the tables differ, write nothing")
+    args = parser.parse_args(argv)
+    text = args.doc.read_text()
+    generated = doc_tables(text, NODES)
+    if generated == text:
+        print(f"{args.doc}: parameter tables up to date")
+        return 0
+    if args.check:
+        print(f"{args.doc}: parameter tables differ from gvpwm_ros/ros/node_params.py")
+        return 1
+    args.doc.write_text(generated)
+    print(f"{args.doc}: parameter tables rewritten")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

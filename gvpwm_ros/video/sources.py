@@ -9,6 +9,10 @@ k the task's frame skip) and `make_video_plan` aligns them to the model's frame 
 - teleport, bilocation, morph, rigid_violation: synthetic stand-ins for the zero-shot generator's failure modes,
   rendered from edited expert states (`corrupt`); each takes a severity in [0, 1], default 0.5. Wall has no block,
   so morph is Push-T only, and Wall's rigid violation is the dot passing through the wall.
+- generated: the plan of a first-last-frame video diffusion model trained here (gvpwm_ros.video.generator), made
+  from the task's start observation and goal image only, never from its expert segment; `generator` names the
+  checkpoint (empty: the shipped gvpwm_ros/checkpoints/<env>_videogen.pt), the seed its noise. Its F frames
+  (start and goal exact) are blended to env-step frames by align.temporal_align like any generated video.
 
 Externally generated videos (e.g. Wan2.1) enter through `gvpwm_ros.video.io.load_video_plan` instead.
 """
@@ -64,8 +68,10 @@ class VideoSource:
     envs: tuple[str, ...]
     """Envs the source applies to."""
     uses_severity: bool
-    make: Callable[[Task, int, float, np.random.Generator], np.ndarray]
-    """(task, resolution, severity, rng) -> (T * k + 1, R, R, 3) uint8 env-step frames."""
+    make: Callable[..., np.ndarray]
+    """(task, resolution, severity, rng) -> (T * k + 1, R, R, 3) uint8 env-step frames; a generator source also
+    takes generator= (a checkpoint path, empty for the shipped one)."""
+    uses_generator: bool = False
 
 
 def _oracle(task: Task, resolution: int, severity: float, rng: np.random.Generator) -> np.ndarray:
@@ -88,6 +94,15 @@ def _corrupted(name: str) -> Callable[[Task, int, float, np.random.Generator], n
     return make
 
 
+def _generated(task: Task, resolution: int, severity: float, rng: np.random.Generator,
+               generator: str = "") -> np.ndarray:
+    from gvpwm_ros.video.generator.plan import generate_env_step_frames
+
+    start = task.make_env(resolution).observe()["pixels"]  # the start observation, as the planner's first
+    return generate_env_step_frames(start, task.goal_image(resolution), task.horizon, task.frameskip, task.env,
+                                    generator, seed=int(rng.integers(2 ** 31)))
+
+
 _DESCRIPTIONS = {
     "teleport": "the agent jumps to its goal position for a run of frames, then snaps back",
     "bilocation": "a ghost copy of the agent further along its trajectory",
@@ -101,12 +116,16 @@ SOURCES: dict[str, VideoSource] = {
                              ("pusht", "wall"), False, _blurred(k)) for k in (3, 5, 10)},
     **{name: VideoSource(name, _DESCRIPTIONS[name], envs, True, _corrupted(name))
        for name, (_, envs) in CORRUPTIONS.items()},
+    "generated": VideoSource("generated", "a first-last-frame video diffusion model's plan from the start "
+                             "observation and the goal image (gvpwm video train)", ("pusht", "wall"), False,
+                             _generated, uses_generator=True),
 }
 
 
 def make_video_plan(task: Task, source: str, resolution: int = 64, frameskip: int = 5,
-                    severity: float | None = None, seed: int = 0) -> VideoPlan:
-    """The video plan of `source` for `task`, aligned to `frameskip`; deterministic given the seed."""
+                    severity: float | None = None, seed: int = 0, generator: str = "") -> VideoPlan:
+    """The video plan of `source` for `task`, aligned to `frameskip`; deterministic given the seed. `generator`:
+    the checkpoint of the generated source (empty: the shipped one)."""
     if source not in SOURCES:
         raise ValueError(f"unknown video source {source!r}: expected one of {', '.join(SOURCES)}")
     spec = SOURCES[source]
@@ -116,10 +135,13 @@ def make_video_plan(task: Task, source: str, resolution: int = 64, frameskip: in
         severity = check_severity(DEFAULT_SEVERITY if severity is None else severity)
     elif severity is not None:
         raise ValueError(f"video source {source!r} has no severity (only {', '.join(_DESCRIPTIONS)} do)")
+    if generator and not spec.uses_generator:
+        raise ValueError(f"video source {source!r} takes no generator (only generated does)")
     steps = len(task.actions)
     if frameskip < 1 or steps % frameskip:
         raise ValueError(f"frameskip {frameskip} must divide the task's {steps} env steps")
     rng = np.random.default_rng(seed)
-    raw = spec.make(task, resolution, 0.0 if severity is None else severity, rng)
+    options = {"generator": generator} if spec.uses_generator else {}
+    raw = spec.make(task, resolution, 0.0 if severity is None else severity, rng, **options)
     frames = temporal_align(raw, 1, frameskip, steps // frameskip)
     return VideoPlan(frames, raw, 1.0, frameskip, source, severity, seed, task.task_id)

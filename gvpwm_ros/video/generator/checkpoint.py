@@ -1,0 +1,84 @@
+"""Generator checkpoints: a plain dict of tensors and values (format, version, config, state_dict, train), written
+atomically and read with torch.load(weights_only=True); the shipped one per env is
+gvpwm_ros/checkpoints/<env>_videogen.pt beside its manifest <env>_videogen.json."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import torch
+
+from gvpwm_ros.video.generator.config import VideoGenConfig
+from gvpwm_ros.video.generator.model import FirstLastFrameUNet
+
+CHECKPOINT_FORMAT = "gvpwm-videogen"
+CHECKPOINT_VERSION = 1
+CHECKPOINT_DIR = Path(__file__).resolve().parents[2] / "checkpoints"
+MAX_BYTES = 20 * 1024 * 1024
+"""Shipped checkpoints stay under 20 MB."""
+
+
+def default_generator_path(env: str) -> Path:
+    return CHECKPOINT_DIR / f"{env}_videogen.pt"
+
+
+def generator_path(path: str | Path, env: str) -> Path:
+    """`path`, or the shipped checkpoint of `env` when it is empty; FileNotFoundError naming the command that makes
+    one when the file is not there."""
+    resolved = Path(path) if str(path) else default_generator_path(env)
+    if not resolved.is_file():
+        what = "the shipped video generator" if not str(path) else "video generator checkpoint"
+        raise FileNotFoundError(
+            f"{what} {resolved} not found: train one with `gvpwm video train --env {env} --data DIR --out RUN` "
+            f"(docs/video-generation.md) and pass RUN/model.pt as the generator, or copy it to "
+            f"{default_generator_path(env)}")
+    return resolved
+
+
+def save_generator(model: FirstLastFrameUNet, path: str | Path, train: dict | None = None) -> Path:
+    """Write the model's weights (for a trained model: its EMA weights) with its config and training record."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    blob = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, "config": model.cfg.to_dict(),
+            "state_dict": {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()},
+            "train": dict(train or {})}
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(blob, tmp)
+    os.replace(tmp, path)
+    return path
+
+
+def load_generator(path: str | Path) -> FirstLastFrameUNet:
+    """The model of a checkpoint written by save_generator, in eval mode; errors name the file."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"video generator checkpoint {path} not found")
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # pickle, zip and torch errors alike mean the file is not a checkpoint
+        raise ValueError(f"{path}: not a readable video generator checkpoint ({type(exc).__name__}: {exc})") from exc
+    if not isinstance(blob, dict) or blob.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(f"{path}: not a {CHECKPOINT_FORMAT} checkpoint")
+    if blob.get("version") != CHECKPOINT_VERSION:
+        raise ValueError(f"{path}: checkpoint version {blob.get('version')}, this code reads {CHECKPOINT_VERSION}")
+    try:
+        model = FirstLastFrameUNet(VideoGenConfig(**blob["config"]))
+        model.load_state_dict(blob["state_dict"])
+    except (KeyError, TypeError, RuntimeError, ValueError) as exc:
+        raise ValueError(f"{path}: checkpoint does not match the video generator ({exc})") from exc
+    return model.eval().requires_grad_(False)
+
+
+_CACHE: dict[tuple, FirstLastFrameUNet] = {}
+
+
+def cached_generator(path: str | Path) -> FirstLastFrameUNet:
+    """load_generator, once per file version (path, size, mtime): an evaluation generates 50 plans per model."""
+    path = Path(path).resolve()
+    stat = path.stat()
+    key = (str(path), stat.st_size, stat.st_mtime_ns)
+    if key not in _CACHE:
+        _CACHE.clear()  # one generator at a time: a replaced file's old model is not kept
+        _CACHE[key] = load_generator(path)
+    return _CACHE[key]

@@ -1,0 +1,71 @@
+"""`gvpwm video generate`: a task set's plans generated once, as files, as the paper generated its plans offline.
+
+The folder's format is files.py's: OUT/<task_id>.npz (the generator's F frames, read by io.read_video and aligned
+by io.load_video_plan, as the file source and video_node's video_file do) and OUT/index.json. Every task's noise
+comes from the seed alone, as the generated source's does (make_video_plan(task, "generated", seed=K) makes the
+same frames), so a file and an on-line plan of one seed agree. Resumable: files already there for the same
+settings are kept.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from gvpwm_ros.video.generator.checkpoint import cached_generator, generator_path
+from gvpwm_ros.video.generator.files import FORMAT, INDEX, noise_seed
+from gvpwm_ros.video.generator.plan import generate_frames
+from gvpwm_ros.video.generator.schedulers import DEFAULT_SAMPLER, DEFAULT_STEPS
+
+
+def pregenerate(env: str, horizon: int, out: str | Path, split: str = "val", seed: int = 0, generator: str = "",
+                n: int | None = None, steps: int = DEFAULT_STEPS, resolution: int = 64,
+                progress: bool = True) -> dict:
+    """Generate the first n tasks' plans of the shipped task set <env>_T<horizon> of `split` into `out`; returns
+    the index written to out/index.json."""
+    from gvpwm_ros.data.tasks import load_taskset
+
+    path = generator_path(generator, env)
+    tasks, _ = load_taskset(env, horizon, verify=0, split=split)
+    if n is not None:
+        if not 1 <= n <= len(tasks):
+            raise ValueError(f"n must be in [1, {len(tasks)}], got {n}")
+        tasks = tasks[:n]
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    settings = {"env": env, "horizon": horizon, "split": split, "seed": seed, "generator": str(path),
+                "generator_sha256": hashlib.sha256(path.read_bytes()).hexdigest(), "sampler": DEFAULT_SAMPLER,
+                "steps": steps, "resolution": resolution}
+    index_path = out / INDEX
+    files = {}
+    if index_path.exists():
+        old = json.loads(index_path.read_text())
+        if old.get("settings") != settings:
+            raise ValueError(f"{out} holds plans made with other settings ({index_path}); give a new --out")
+        files = dict(old.get("files", {}))
+    index = {"format": FORMAT, "version": 1, "settings": settings, "frames": cached_generator(path).cfg.frames,
+             "files": files, "seconds_this_run": 0.0}
+    index_path.write_text(json.dumps(index, indent=1) + "\n")  # before any file: a resumed run checks against it
+    seconds = 0.0
+    for task in tqdm(tasks, desc=f"generate {env} T{horizon} seed {seed}", unit="plan", disable=not progress):
+        file = out / f"{task.task_id}.npz"
+        files[task.task_id] = file.name
+        if file.exists():
+            continue
+        start = task.make_env(resolution).observe()["pixels"]
+        t0 = time.perf_counter()
+        frames = generate_frames(start, task.goal_image(resolution), task.horizon, task.frameskip, env, generator,
+                                 noise_seed(seed), steps)
+        seconds += time.perf_counter() - t0
+        tmp = file.with_name(file.stem + ".tmp.npz")
+        np.savez(tmp, frames=frames)
+        tmp.replace(file)
+    index.update(files=files, seconds_this_run=round(seconds, 2))
+    index_path.write_text(json.dumps(index, indent=1) + "\n")
+    return index
+
