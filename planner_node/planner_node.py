@@ -8,7 +8,10 @@ published: one whose solve failed or was superseded before it ran is solved agai
 Solves run in a PlanningWorker thread, so the executor stays free: a new task or plan supersedes a running solve
 (its result is dropped), and SIGINT/SIGTERM stop the node at once. With prepare
 (env:horizon) the planner is built before the observation subscription exists, so sim_node, which waits for it,
-starts only when a compile (planner_overrides {"compile": true}) is done.
+starts only when a compile (planner_overrides {"compile": true}) is done. /diagnostics (1 Hz, steady clock):
+the last solve's time against the model step (WARN when over it with realtime), waiting for a task or its plan
+(WARN), recent rejections (WARN), a planner that cannot be built (ERROR, sent before the node exits 2). With
+use_sim_time the stamps it writes are /clock's.
 
     python planner_node/planner_node.py --ros-args --params-file planner.yaml
 """
@@ -22,11 +25,12 @@ import time
 
 import numpy as np
 from gvpwm_msgs.msg import ActionCommand, PlannerStatus, Proprioception, Task, VideoPlan
+from rclpy.duration import Duration
 from rclpy.node import Node
 from sensor_msgs.msg import Image
 
 from gvpwm_ros.planning.base import PlanningProblem
-from gvpwm_ros.ros import convert, limits, node, qos
+from gvpwm_ros.ros import convert, diagnostics, limits, node, qos
 from gvpwm_ros.ros.node_params import PLANNER_NODE
 from gvpwm_ros.ros.params import declare
 from gvpwm_ros.ros.planning_worker import (Job, ObservationHistory, PlanningWorker, ProblemSpec, StampPairs,
@@ -74,6 +78,8 @@ class PlannerNode(Node):
         self.create_subscription(VideoPlan, "video_plan", self.on_video_plan, qos.LATCHED)
         self.create_subscription(Image, "observation", self.on_image, qos.OBSERVATION)
         self.create_subscription(Proprioception, "proprio", self.on_proprio, qos.OBSERVATION)
+        self.build_error, self.solves, self.last_step, self.last_solve_s = "", 0, 0, 0.0  # for the diagnostics
+        self.diagnostics = node.Diagnostics(self, "planning", self.report)
         self.worker = PlanningWorker(self.make_planner, self.on_result, self.on_error, prebuilt=prebuilt)
         self.get_logger().info(f"planner {self.p.method} ready (video plan {'needed' if self.needs_video else 'unused'})")
 
@@ -83,6 +89,15 @@ class PlannerNode(Node):
         return make_planner(self.p.method, env, horizon, world_model=self.p.world_model or None,
                             idm=self.p.idm or None, ablation=self.p.ablation or None, overrides=self.overrides,
                             preset=self.p.preset)
+
+    def report(self) -> diagnostics.Report:
+        task = self.task
+        return diagnostics.planner_report(diagnostics.PlannerHealth(
+            rejected=self.rejections.count, last_rejection=self.rejections.last, rejection_age_s=self.rejections.age_s,
+            method=self.p.method, build_error=self.build_error, task_id=task.task_id if task else "",
+            needs_video=self.needs_video, has_plan=self.plan is not None, realtime=self.p.realtime,
+            frameskip=task.frameskip if task else 0, solves=self.solves, last_step=self.last_step,
+            last_solve_s=self.last_solve_s))
 
     # --- inputs ------------------------------------------------------------------------------------------
     def reject(self, what: str, reason: str) -> None:
@@ -219,6 +234,7 @@ class PlannerNode(Node):
             self.unmark(job)
             raise
         info = dict(result.info, solve_time_s=result.info.get("solve_time_s", seconds))
+        self.solves, self.last_step, self.last_solve_s = self.solves + 1, job.step, float(info["solve_time_s"])
         self.publish_status(job, info, solved=True)
         if self.imagined_pub is not None:
             self.publish_imagined(job)  # in this thread, before the next solve changes the solution
@@ -228,6 +244,8 @@ class PlannerNode(Node):
             return
         if fatal:  # no planner for the task (e.g. a missing checkpoint): nothing this node can do, exit
             self.get_logger().fatal(message)
+            self.build_error = limits.clip_text(message)
+            self.diagnostics.publish()  # the ERROR, before the node exits (close() waits for it to be taken)
             self.exit_code, self.finished = 2, True
             return
         if job is not None:
@@ -254,6 +272,11 @@ class PlannerNode(Node):
         with self.lock:
             self.closing = True
         self.worker.stop(timeout=0.5)
+        if self.build_error:
+            try:
+                self.diagnostics.publisher.wait_for_all_acked(Duration(seconds=1.0))
+            except Exception:  # the context went down meanwhile (a signal): nothing to wait for
+                pass
 
 
 if __name__ == "__main__":

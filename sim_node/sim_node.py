@@ -7,6 +7,9 @@ republish_s until answered. Real time: env steps at the env's control rate, the 
 on reset starts the next task (at once; a reset before the first episode is ignored). Tasks come from a task set or
 from a seed (gvpwm_ros.ros.tasks); past the end of the task set the set starts again (logged). Commands are checked
 (gvpwm_ros.ros.limits) before they are read; rejections are logged and counted in episode_status.
+/clock carries the simulated time (each episode starts one env step after the previous ended; lockstep: one model
+step per executed command; real time: each env step); with use_sim_time the node stamps its messages with it. Its
+timers run on a steady clock either way. /diagnostics: the episode, its counters and why it waits (1 Hz).
 
     python sim_node/sim_node.py --ros-args -p env:=pusht -p horizon:=25 -p mode:=lockstep
 """
@@ -22,10 +25,11 @@ from gvpwm_msgs.msg import ActionCommand, EpisodeStatus, Proprioception, Task
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.duration import Duration
 from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Image
 from std_msgs.msg import Empty
 
-from gvpwm_ros.ros import convert, node, qos
+from gvpwm_ros.ros import convert, diagnostics, node, qos
 from gvpwm_ros.ros.node_params import SIM_NODE
 from gvpwm_ros.ros.params import declare
 from gvpwm_ros.ros.stepping import Episode
@@ -53,17 +57,23 @@ class SimNode(Node):
                                        "the task set it starts again at task 0")
         self.start_token = 0  # a scheduled start runs only if no episode started since it was scheduled
         self.rejections, self.stale, self.held_before = node.Rejections(self.get_logger()), 0, 0
+        self.stale_at = None  # time.monotonic() of the last stale command
+        self.steady, self.use_sim_time = node.steady_clock(), node.uses_sim_time(self)
+        self.sim_ns, self.base_ns, self.tick_ns = 0, 0, 0  # simulated time; its episode's start; one env step
         self.episode, self.episodes_done, self.finished = None, 0, False
         self.obs_stamp, self.sent_at, self.wall_start = None, 0.0, 0.0
+        self.observed_at = 0.0  # when the latest observation was first sent (sent_at: also its re-sends)
         self.task_pub = self.create_publisher(Task, "task", qos.LATCHED)
         self.image_pub = self.create_publisher(Image, "observation", qos.OBSERVATION)
         self.proprio_pub = self.create_publisher(Proprioception, "proprio", qos.OBSERVATION)
         self.executed_pub = self.create_publisher(ActionCommand, "executed_action", qos.STATUS)
         self.status_pub = self.create_publisher(EpisodeStatus, "episode_status", qos.STATUS)
+        self.clock_pub = self.create_publisher(Clock, "/clock", qos.CLOCK)
         self.create_subscription(ActionCommand, "action", self.on_action, qos.COMMAND)
         self.create_subscription(Empty, "reset", self.on_reset, qos.COMMAND)
         self.waiting = True  # for the subscribers, then start_delay_s
-        self.create_timer(0.05, self.on_timer)
+        self.create_timer(0.05, self.on_timer, clock=self.steady)
+        self.diagnostics = node.Diagnostics(self, "simulation", self.report)
 
     def later(self, delay_s: float, callback) -> None:
         """Run ``callback`` once, ``delay_s`` from now."""
@@ -71,7 +81,7 @@ class SimNode(Node):
             timer.cancel()
             self.destroy_timer(timer)
             callback()
-        timer = self.create_timer(max(delay_s, 1e-3), once)
+        timer = self.create_timer(max(delay_s, 1e-3), once, clock=self.steady)
 
     def schedule_start(self, delay_s: float) -> None:
         """Start the next episode ``delay_s`` from now, unless one starts before (e.g. on a reset)."""
@@ -79,7 +89,36 @@ class SimNode(Node):
         self.later(delay_s, lambda: self.start_episode() if token == self.start_token else None)
 
     def now(self):
+        """The node's time: the simulated time with use_sim_time (this node is the clock's source), else the ROS
+        clock (system time)."""
+        if self.use_sim_time:
+            return Time(sec=self.sim_ns // 10**9, nanosec=self.sim_ns % 10**9)
         return self.get_clock().now().to_msg()
+
+    def advance_clock(self) -> None:
+        """The simulated time of the running episode's env step, published on /clock."""
+        self.sim_ns = self.base_ns + self.episode.env_step * self.tick_ns
+        self.publish_clock()
+
+    def publish_clock(self) -> None:
+        self.clock_pub.publish(Clock(clock=Time(sec=self.sim_ns // 10**9, nanosec=self.sim_ns % 10**9)))
+
+    def report(self) -> diagnostics.Report:
+        ep, p = self.episode, self.p
+        waiting_for = (max(p.wait_for_subscribers - self.image_pub.get_subscription_count(), 0)
+                       if self.waiting else 0)
+        lockstep_open = p.mode == "lockstep" and ep is not None and not ep.ended and not ep.done
+        health = diagnostics.SimHealth(
+            rejected=self.rejections.count, last_rejection=self.rejections.last, rejection_age_s=self.rejections.age_s,
+            mode=p.mode, waiting_for_subscribers=waiting_for, task_id=ep.task.task_id if ep else "",
+            step=ep.step if ep else 0, horizon=ep.task.horizon if ep else 0,
+            episode=self.episodes_done + (0 if ep is None or ep.ended else 1) if ep else 0,
+            episode_ended=bool(ep and ep.ended), success=bool(ep and ep.info.get("success", False)),
+            episodes_done=self.episodes_done, episodes=p.episodes, stale=self.stale,
+            stale_age_s=None if self.stale_at is None else time.monotonic() - self.stale_at,
+            held_actions=self.held_before + (ep.held if ep else 0), sim_time_s=self.sim_ns / 1e9,
+            waiting_for_command_s=time.monotonic() - self.observed_at if lockstep_open else None)
+        return diagnostics.sim_report(health)
 
     # --- episodes ------------------------------------------------------------------------------------------
     def start_episode(self) -> None:
@@ -92,6 +131,9 @@ class SimNode(Node):
                                    f"task 0 (episode {self.episodes_done + 1})")
         self.held_before += self.episode.held if self.episode is not None else 0
         self.episode = Episode(task, p.resolution)
+        self.tick_ns = 10**9 // int(self.episode.env.metadata["render_fps"])
+        self.base_ns = self.sim_ns + self.tick_ns  # a reset takes one env step of simulated time
+        self.advance_clock()  # before the task: nodes with use_sim_time stamp it after this time
         goal = task.goal_image(p.resolution)
         data = convert.TaskData(task.task_id, task.env, task.horizon, task.frameskip, goal, task.start_state,
                                 task.layout if task.env == "wall" else None)
@@ -101,7 +143,7 @@ class SimNode(Node):
         self.publish_observation()
         if p.mode == "realtime":
             self.timer = self.create_timer(1.0 / (self.episode.env.metadata["render_fps"] * p.real_time_factor),
-                                           self.on_tick)
+                                           self.on_tick, clock=self.steady)
 
     def on_reset(self, _msg) -> None:
         if self.episode is None:  # the first episode starts once the subscribers are there
@@ -135,6 +177,7 @@ class SimNode(Node):
         ep, stamp = self.episode, self.now()
         obs = ep.observe()
         self.obs_stamp, self.sent_at = stamp, time.monotonic()
+        self.observed_at = self.sent_at
         self.image_pub.publish(convert.image_to_msg(obs["pixels"], stamp))
         self.proprio_pub.publish(convert.proprio_to_msg(obs["proprio"], ep.task.task_id, ep.step, stamp))
         self.publish_status()
@@ -160,11 +203,12 @@ class SimNode(Node):
             return self.publish_status()
         received = self.now()
         if ep is None or ep.ended or ep.done or not self.fresh(msg):
-            self.stale += 1
+            self.stale, self.stale_at = self.stale + 1, time.monotonic()
             return self.publish_status()
         if self.p.mode == "realtime":
             return ep.accept(chunk, (msg.observation_stamp, received))
         ep.execute(chunk)
+        self.advance_clock()
         self.executed_pub.publish(convert.action_to_msg(chunk, msg.step_index, ep.task.task_id, msg.observation_stamp,
                                                         received))
         delay = self.p.step_period_s - (time.monotonic() - self.sent_at)
@@ -189,7 +233,9 @@ class SimNode(Node):
         ep = self.episode
         target = int((time.monotonic() - self.wall_start) * self.p.real_time_factor * ep.env.metadata["render_fps"])
         while ep is self.episode and ep.env_step < target and not ep.done:
-            if ep.tick():  # stamps: the observation the command in force answered, and when it was taken up
+            tick_done = ep.tick()
+            self.advance_clock()
+            if tick_done:  # stamps: the observation the command in force answered, and when it was taken up
                 answered, taken_up = ep.command_stamps or (Time(), self.now())
                 self.executed_pub.publish(convert.action_to_msg(ep.take_executed(), ep.step - 1, ep.task.task_id,
                                                                 answered, taken_up))
@@ -212,6 +258,7 @@ class SimNode(Node):
         if (self.p.mode == "lockstep" and ep is not None and not ep.ended and not ep.done and self.obs_stamp is not None
                 and time.monotonic() - self.sent_at > self.p.republish_s):
             stamp, self.sent_at = self.obs_stamp, time.monotonic()
+            self.publish_clock()  # for a node with use_sim_time that started late
             obs = ep.observe()
             self.image_pub.publish(convert.image_to_msg(obs["pixels"], stamp))
             self.proprio_pub.publish(convert.proprio_to_msg(obs["proprio"], ep.task.task_id, ep.step, stamp))

@@ -102,8 +102,9 @@ def test_lockstep_episode_matches_the_in_process_evaluation(assets, ros_env, tmp
     launch_s = time.monotonic() - t0
 
     topics = read_bag(bag)
-    assert set(TOPICS) <= set(topics), f"bag lacks topics {set(TOPICS) - set(topics)}"
-    assert all(topics[name] for name in TOPICS if name != "reset"), {k: len(v) for k, v in topics.items()}
+    names = [name.rsplit("/", 1)[-1] for name in TOPICS]  # read_bag names a topic by its last part
+    assert set(names) <= set(topics), f"bag lacks topics {set(names) - set(topics)}"
+    assert all(topics[name] for name in names if name != "reset"), {k: len(v) for k, v in topics.items()}
     with open(next(bag.glob("*.mcap")), "rb") as f:  # the standard MCAP reader with its ROS 2 decoder
         decoded = sum(1 for _ in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages())
     assert decoded == sum(len(v) for v in topics.values())

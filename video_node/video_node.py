@@ -8,7 +8,8 @@ start observation from the Task's start_state (and Wall's layout) through the en
 observation, generates the plan from it and the Task's goal image with the `generator` checkpoint
 (gvpwm_ros.video.generator), and publishes it aligned to the frame skip; a simulator's own tasks (any id) get a
 plan, a Task without a start_state is rejected. A task beyond the limits (horizon above max_horizon,
-gvpwm_ros.ros.limits) or one it cannot serve is rejected: logged and counted.
+gvpwm_ros.ros.limits) or one it cannot serve is rejected: logged and counted. /diagnostics (1 Hz, steady clock):
+waiting for a task (WARN), the latest task without a plan (ERROR), recent rejections (WARN).
 
     python video_node/video_node.py --ros-args -p source:=mb5
 """
@@ -16,12 +17,13 @@ gvpwm_ros.ros.limits) or one it cannot serve is rejected: logged and counted.
 from __future__ import annotations
 
 import sys
+import time
 from pathlib import Path
 
 from gvpwm_msgs.msg import Task, VideoPlan
 from rclpy.node import Node
 
-from gvpwm_ros.ros import convert, node, qos
+from gvpwm_ros.ros import convert, diagnostics, node, qos
 from gvpwm_ros.ros.limits import clip_text
 from gvpwm_ros.ros.node_params import VIDEO_NODE
 from gvpwm_ros.ros.params import declare
@@ -43,11 +45,20 @@ class VideoNode(Node):
         self.rejections, self.episode = node.Rejections(self.get_logger()), None
         self.plan_pub = self.create_publisher(VideoPlan, "video_plan", qos.LATCHED)
         self.create_subscription(Task, "task", self.on_task, qos.LATCHED)
+        self.latest_task, self.served, self.plans, self.plan_s = "", False, 0, 0.0  # for the diagnostics
+        self.diagnostics = node.Diagnostics(self, "video plans", self.report)
+
+    def report(self) -> diagnostics.Report:
+        return diagnostics.video_report(diagnostics.VideoHealth(
+            rejected=self.rejections.count, last_rejection=self.rejections.last, rejection_age_s=self.rejections.age_s,
+            source=self.p.source, task_id=self.latest_task, served=self.served, plans=self.plans,
+            last_plan_s=self.plan_s))
 
     def on_task(self, msg: Task) -> None:
         episode = (msg.task_id, convert.time_to_ns(msg.header.stamp))
         if episode == self.episode:
             return
+        self.latest_task, self.served, t0 = clip_text(msg.task_id, 80), False, time.monotonic()
         try:  # sizes first (limits): a horizon beyond max_horizon is refused before any replay
             task = convert.msg_to_task(msg, expected_size=self.p.resolution, max_horizon=self.p.max_horizon)
             frames, stride, source = self.make_plan(task)
@@ -58,6 +69,7 @@ class VideoNode(Node):
             return self.rejections(f"task {clip_text(repr(msg.task_id), 80)}", f"{type(exc).__name__}: {exc}")
         self.episode = episode
         self.plan_pub.publish(plan)
+        self.served, self.plans, self.plan_s = True, self.plans + 1, time.monotonic() - t0
         self.get_logger().info(f"video plan {source!r} for {task.task_id}: {len(frames)} frames, stride {stride}")
 
     def make_plan(self, task: convert.TaskData):

@@ -1,7 +1,8 @@
 """The topics of the gvpwm_ros node graph: one table that the nodes, the recorder, the analyser and
 docs/interfaces.md agree on.
 
-Names are relative: a node started in a namespace (``__ns:=/robot1``) or with remaps moves the whole graph.
+Names are relative: a node started in a namespace (``__ns:=/robot1``) or with remaps moves the whole graph; only
+/diagnostics and /clock are absolute, as ROS tools (rqt_robot_monitor, use_sim_time's clock subscription) expect.
 Each entry names the message type and the QoS profile (a name in ``gvpwm_ros.ros.qos``) that both sides use.
 """
 
@@ -44,6 +45,11 @@ TOPICS: dict[str, Topic] = {t.name: t for t in (
     Topic("imagined", "gvpwm_msgs/msg/VideoPlan", "STATUS", "planner_node (optional)", "monitors",
           "the planner's imagined future z_{t+1..T}, decoded to images (publish_imagined: true)"),
     Topic("reset", "std_msgs/msg/Empty", "COMMAND", "anyone", "sim_node", "start the next task now"),
+    Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "STATUS", "sim_node, video_node, planner_node",
+          "recorder, monitors", "one DiagnosticStatus per node at 1 Hz (steady clock): OK / WARN / ERROR, the reason, "
+          "the counters as key-values (gvpwm_ros.ros.diagnostics)"),
+    Topic("/clock", "rosgraph_msgs/msg/Clock", "CLOCK", "sim_node", "nodes with use_sim_time, recorder",
+          "simulated time: lockstep one model step per executed command, real time the simulation's env steps"),
 )}
 
 

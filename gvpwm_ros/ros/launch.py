@@ -14,7 +14,8 @@ Configuration (gvpwm_ros/configs/*.yaml are the shipped ones)::
 
 Every parameter is checked against the node's table (gvpwm_ros.ros.node_params) before anything starts.
 Unless the configuration sets it, sim_node's wait_for_subscribers is the number of observation subscribers
-started here (planner_node, the recorder), so the first observation reaches them all.
+started here (planner_node, the recorder), so the first observation reaches them all; planner_node's realtime
+(its diagnostics' solve deadline) follows sim_node's mode. Any node may set rclpy's use_sim_time.
 Children get LOCALHOST discovery, the domain id, a log dir, and die with the launcher (PR_SET_PDEATHSIG) even
 if it is killed. Their output is printed line by line, prefixed ``[name]``. The graph stops when any node exits
 (e.g. sim_node with exit_when_done) or on SIGINT/SIGTERM: nodes get SIGINT, the recorder last.
@@ -180,6 +181,8 @@ class Launch:
         planner = next((params for name, params in plan if name == "planner_node"), None)
         if planner is not None and "wait_for_subscribers" not in planner:  # the sim's and the recorder's
             planner["wait_for_subscribers"] = int(sim is not None) + int(bool(self.config.record))
+        if planner is not None and sim is not None and "realtime" not in planner:  # for its diagnostics
+            planner["realtime"] = sim.get("mode", "lockstep") == "realtime"
         if self.config.record:
             bag = Path(self.config.record).resolve()
             if bag.exists():

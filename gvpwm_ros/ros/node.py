@@ -17,6 +17,7 @@ from __future__ import annotations
 import faulthandler
 import signal
 import sys
+import time
 
 from gvpwm_ros.ros.environment import apply_to_current_process
 
@@ -91,13 +92,13 @@ class Rejections:
     is the count as a status message's uint32 holds it (it saturates there)."""
 
     def __init__(self, logger) -> None:
-        self.logger, self.count, self.last = logger, 0, ""
+        self.logger, self.count, self.last, self.last_at = logger, 0, "", None
 
     def __call__(self, what: str, reason: str) -> None:
         from gvpwm_ros.ros.limits import clip_text
 
         self.count += 1
-        self.last = clip_text(f"{what}: {reason}")
+        self.last, self.last_at = clip_text(f"{what}: {reason}"), time.monotonic()
         self.logger.warning(f"rejected {self.last} (rejections so far: {self.count})")
 
     @property
@@ -105,3 +106,55 @@ class Rejections:
         from gvpwm_ros.ros.limits import UINT32_MAX
 
         return min(self.count, UINT32_MAX)
+
+    @property
+    def age_s(self) -> float | None:
+        """Seconds since the last rejection (None: none yet)."""
+        return None if self.last_at is None else time.monotonic() - self.last_at
+
+
+def steady_clock():
+    """A steady (monotonic, wall-rate) clock for timers that must run whatever the node's time is: with
+    use_sim_time a timer on the node's own clock waits for /clock (forever, when nothing publishes it)."""
+    from rclpy.clock import Clock, ClockType
+
+    return Clock(clock_type=ClockType.STEADY_TIME)
+
+
+def uses_sim_time(ros_node) -> bool:
+    return bool(ros_node.get_parameter("use_sim_time").value)
+
+
+DIAGNOSTICS_PERIOD_S = 1.0
+
+
+class Diagnostics:
+    """Publish one DiagnosticStatus (name "<node>: <title>") on /diagnostics every DIAGNOSTICS_PERIOD_S on a steady
+    clock; ``report()`` returns a gvpwm_ros.ros.diagnostics.Report. ``publish()`` sends one at once."""
+
+    def __init__(self, ros_node, title: str, report) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        from gvpwm_ros.ros import qos
+
+        self.node, self.report = ros_node, report
+        self.name = f"{ros_node.get_name()}: {title}"
+        self.hardware_id = ros_node.get_fully_qualified_name()
+        self.publisher = ros_node.create_publisher(DiagnosticArray, "/diagnostics", qos.STATUS)
+        self.timer = ros_node.create_timer(DIAGNOSTICS_PERIOD_S, self.publish, clock=steady_clock())
+
+    def message(self):
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+        from gvpwm_ros.ros.limits import clip_text
+
+        report = self.report()
+        status = DiagnosticStatus(level=bytes([report.level]), name=self.name, message=clip_text(report.message, 1000),
+                                  hardware_id=self.hardware_id,
+                                  values=[KeyValue(key=k, value=clip_text(v)) for k, v in report.values.items()])
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        return msg
+
+    def publish(self) -> None:
+        self.publisher.publish(self.message())

@@ -74,6 +74,8 @@ PLANNER_NODE = (
           "subscription, starts; empty: build it at the first task"),
     Param("max_horizon", 1000, "largest task horizon T planned for, model steps; a Task beyond it (or with frameskip "
           "beyond 50) is rejected before any allocation"),
+    Param("realtime", False, "sim_node runs in real time: a solve longer than the model step (frameskip / 10 s) is "
+          "a WARN on /diagnostics; gvpwm launch sets it from sim_node's mode"),
     Param("max_proprio_abs", 10000.0, "largest absolute proprioceptive value accepted, env units (Push-T positions "
           "are 0..512, velocities within +-5000); a Proprioception beyond it, non-finite or not of the env's "
           "dimension (Push-T 4, Wall 2) is rejected"),

@@ -25,6 +25,10 @@ class Param:
     description: str
 
 
+RCLPY_OWN = (Param("use_sim_time", False, "rclpy's own: the node's time is /clock's (sim_node's simulated time)"),)
+"""Parameters every rclpy node declares itself; a configuration may set them for any node."""
+
+
 def spec_table(spec: tuple[Param, ...]) -> dict[str, Param]:
     return {p.name: p for p in spec}
 
@@ -54,7 +58,7 @@ def coerce(node_name: str, param: Param, value):
 
 def validate(node_name: str, spec: tuple[Param, ...], values: dict | None) -> dict:
     """The parameters of ``values`` coerced to their types; unknown names are a ValueError listing the known."""
-    table = spec_table(spec)
+    table = spec_table(spec + RCLPY_OWN)
     values = dict(values or {})
     unknown = sorted(set(values) - set(table))
     if unknown:

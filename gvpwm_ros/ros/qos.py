@@ -59,3 +59,15 @@ recorders.
 
 Reliable so that recorded bags have every step; volatile, depth 10.
 """
+
+CLOCK = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
+)
+"""Simulated time (rosgraph_msgs/Clock), sim_node -> every node with use_sim_time (and the recorder).
+
+Reliable: it also serves rclpy's own /clock subscription, which is best effort (depth 1), and the recorder, which
+counts gaps. Volatile: a late joiner waits for the next step's clock.
+"""
