@@ -17,7 +17,6 @@ with `torch.load(weights_only=True)`.
 from __future__ import annotations
 
 import math
-import os
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -28,6 +27,7 @@ import torch.nn.functional as F
 from torch import nn
 from tqdm import tqdm
 
+from gvpwm_ros.blobs import read_blob, write_blob
 from gvpwm_ros.data.dataset import Dataset
 from gvpwm_ros.data.shard_pool import ShardPool
 
@@ -164,31 +164,18 @@ def build_model(cfg: IDMConfig, stats: dict) -> InverseDynamicsModel:
 
 def save_idm(model: InverseDynamicsModel, path: str | Path, train: dict | None = None) -> Path:
     """Write a checkpoint atomically (a crash mid-write leaves the previous one)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     config = asdict(model.cfg)
     config["channels"] = list(config["channels"])
     blob = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, "config": config,
             "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()}, "train": dict(train or {})}
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(blob, tmp)
-    os.replace(tmp, path)
-    return path
+    return write_blob(blob, path)
 
 
 def load_idm(path: str | Path, map_location: str | torch.device = "cpu") -> InverseDynamicsModel:
     """Load a checkpoint written by `save_idm` (eval mode); errors name the file."""
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"inverse-dynamics checkpoint {path} not found: train one with `gvpwm train-idm`")
-    try:
-        blob = torch.load(path, map_location=map_location, weights_only=True)
-    except Exception as exc:  # pickle, zip and torch errors alike mean the file is not a checkpoint
-        raise ValueError(f"{path}: not a readable inverse-dynamics checkpoint ({type(exc).__name__}: {exc})") from exc
-    if not isinstance(blob, dict) or blob.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{path}: not a {CHECKPOINT_FORMAT} checkpoint")
-    if blob.get("version") != CHECKPOINT_VERSION:
-        raise ValueError(f"{path}: checkpoint version {blob.get('version')}, this code reads {CHECKPOINT_VERSION}")
+    blob = read_blob(path, CHECKPOINT_FORMAT, CHECKPOINT_VERSION, "inverse-dynamics",
+                     hint="train one with `gvpwm train-idm`", map_location=map_location)
     try:
         cfg = IDMConfig(**blob["config"])
         sd = blob["state_dict"]

@@ -4,11 +4,9 @@ gvpwm_ros/checkpoints/<env>_videogen.pt beside its manifest <env>_videogen.json.
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
-import torch
-
+from gvpwm_ros.blobs import read_blob, write_blob
 from gvpwm_ros.video.generator.config import VideoGenConfig
 from gvpwm_ros.video.generator.model import FirstLastFrameUNet
 
@@ -38,30 +36,16 @@ def generator_path(path: str | Path, env: str) -> Path:
 
 def save_generator(model: FirstLastFrameUNet, path: str | Path, train: dict | None = None) -> Path:
     """Write the model's weights (for a trained model: its EMA weights) with its config and training record."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     blob = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, "config": model.cfg.to_dict(),
             "state_dict": {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()},
             "train": dict(train or {})}
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(blob, tmp)
-    os.replace(tmp, path)
-    return path
+    return write_blob(blob, path)
 
 
 def load_generator(path: str | Path) -> FirstLastFrameUNet:
     """The model of a checkpoint written by save_generator, in eval mode; errors name the file."""
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"video generator checkpoint {path} not found")
-    try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # pickle, zip and torch errors alike mean the file is not a checkpoint
-        raise ValueError(f"{path}: not a readable video generator checkpoint ({type(exc).__name__}: {exc})") from exc
-    if not isinstance(blob, dict) or blob.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{path}: not a {CHECKPOINT_FORMAT} checkpoint")
-    if blob.get("version") != CHECKPOINT_VERSION:
-        raise ValueError(f"{path}: checkpoint version {blob.get('version')}, this code reads {CHECKPOINT_VERSION}")
+    blob = read_blob(path, CHECKPOINT_FORMAT, CHECKPOINT_VERSION, "video generator")
     try:
         model = FirstLastFrameUNet(VideoGenConfig(**blob["config"]))
         model.load_state_dict(blob["state_dict"])
