@@ -76,21 +76,22 @@ def working_runs(split_dir: Path) -> dict[str, StoredRun]:
     return runs
 
 
-def merged(split_dir: Path) -> dict[str, StoredRun]:
-    """The table's runs with the working runs over them: a working episode replaces the table's of the same task,
-    a working spec the table's."""
+def merged(split_dir: Path, work: dict[str, StoredRun] | None = None) -> dict[str, StoredRun]:
+    """The table's runs with the working runs (`work`, default: read from the split) over them: a working episode
+    replaces the table's of the same task, a working spec the table's."""
     runs = load_archive(split_dir)
-    for name, work in working_runs(split_dir).items():
+    for name, run in (working_runs(split_dir) if work is None else work).items():
         stored = {r["task_id"]: r for r in runs[name].records} if name in runs else {}
-        stored.update({r["task_id"]: compact(r) for r in work.records})
-        runs[name] = StoredRun(name, work.spec, list(stored.values()))
+        stored.update({r["task_id"]: compact(r) for r in run.records})
+        runs[name] = StoredRun(name, run.spec, list(stored.values()))
     return runs
 
 
 def fold(split_dir: Path) -> dict[str, StoredRun]:
-    """merged(), written back as the table when the working runs added anything; returns the runs."""
-    runs = merged(split_dir)
-    if working_runs(split_dir):
+    """merged(), written back as the table when there are working runs; returns the runs."""
+    work = working_runs(split_dir)
+    runs = merged(split_dir, work)
+    if work:
         write_archive(split_dir, runs)
     return runs
 
