@@ -7,7 +7,9 @@
     GVP-WM over ROS 2: sim_node, video_node and planner_node around the gvpwm_ros
     library (Push-T and Wall simulators, a world model, planners). The library is
     usable without ROS; only gvpwm_ros.ros imports rclpy and message modules.
-    Here it is installed from pyproject.toml into a venv (make setup), not with colcon.
+    make setup installs it from pyproject.toml into a venv; colcon builds it through
+    setup.py, which also builds the interface package gvpwm_msgs (msg_defs/) into the
+    same install prefix (colcon does not crawl into a package's subfolders).
   </description>
   <maintainer email="gvpwm@example.invalid">gvpwm_ros maintainers</maintainer>
   <license>MIT</license>

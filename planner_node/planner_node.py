@@ -279,10 +279,15 @@ class PlannerNode(Node):
                 pass
 
 
-if __name__ == "__main__":
+def main() -> int:
+    """The executable's entry point (`python planner_node/planner_node.py` or `ros2 run gvpwm_ros planner_node`)."""
     code = node.run(PlannerNode)
     if any(t.name == "planning-worker" and t.is_alive() for t in threading.enumerate()):
         sys.stdout.flush()  # a solve is still running: its result is not wanted, do not wait for it
         sys.stderr.flush()
         os._exit(code)
-    sys.exit(code)
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -2,9 +2,8 @@
 # Create and maintain the project's virtual environment (.venv):
 #   1. the venv itself (python3 -m venv),
 #   2. pinned dependencies (requirements.txt with constraints.txt),
-#   3. the wheel CMake include-path fix (see docs/ros2-on-pip.md),
-#   4. the gvpwm_msgs interface package (msg_defs/), built with plain cmake into the venv,
-#   5. the project itself, installed editable.
+#   3. the gvpwm_msgs interface package (msg_defs/), built with plain cmake into the venv (scripts/build_msgs.py),
+#   4. the project itself, installed editable.
 # Each step is skipped when a stamp file holds the hash of what it was built from,
 # so a second run with nothing changed takes well under a second.
 # Stamps live inside the venv: deleting .venv redoes everything.
@@ -53,52 +52,23 @@ if ! up_to_date deps "$DEPS_HASH"; then
     stamp deps "$DEPS_HASH"
 fi
 
-# --- 3. CMake include-path fix ---------------------------------------------------
-# The ROS wheels' exported CMake files name the wheel builder's Python and numpy
-# include dirs; point them at this venv's own, or building msg_defs/ fails.
-# Checked on every run (a grep, milliseconds): a reinstalled wheel brings them back.
-mapfile -t BUILDER_FILES < <(grep -l -e '/opt/python/cp311-cp311' "$VENV"/share/*/cmake/*.cmake 2>/dev/null || true)
-if (( ${#BUILDER_FILES[@]} > 0 )); then
-    PY_INCLUDE="$("$PY" -c 'import sysconfig; print(sysconfig.get_paths()["include"])')"
-    NP_INCLUDE="$("$PY" -c 'import numpy; print(numpy.get_include())')"
-    log "pointing ${#BUILDER_FILES[@]} wheel CMake files at $PY_INCLUDE and $NP_INCLUDE"
-    sed -i \
-        -e "s#/opt/python/cp311-cp311/lib/python3.11/site-packages/numpy/_core/include#$NP_INCLUDE#g" \
-        -e "s#/opt/python/cp311-cp311/include/python3.11#$PY_INCLUDE#g" \
-        "${BUILDER_FILES[@]}"
-    if grep -l -e '/opt/python/cp311-cp311' "${BUILDER_FILES[@]}" >&2; then
-        log "error: builder paths are left in the files above (a new numpy layout?)"
-        exit 1
-    fi
-fi
-
-# --- 4. gvpwm_msgs (msg_defs/) -----------------------------------------------------
-# Rebuilt when its sources or the dependencies change.
-MSG_FILES=("$MSG_SRC/CMakeLists.txt" "$MSG_SRC/package.xml")
+# --- 3. gvpwm_msgs (msg_defs/) -----------------------------------------------------
+# Rebuilt when its sources or the dependencies change (a reinstalled ROS wheel brings back its builder's include
+# paths, which scripts/build_msgs.py fixes first: see docs/ros2-on-pip.md).
+MSG_FILES=("$MSG_SRC/CMakeLists.txt" "$MSG_SRC/package.xml" "$ROOT/scripts/build_msgs.py")
 MSG_FILES+=("$MSG_SRC"/msg/*.msg)
 MSG_HASH="$(printf '%s %s\n' "$(hash_files "${MSG_FILES[@]}")" "$DEPS_HASH" | sha256sum | cut -d' ' -f1)"
 if ! up_to_date msgs "$MSG_HASH"; then
     log "building msg_defs/ (gvpwm_msgs) into the venv (about 20 s)"
     rm -rf "$MSG_BUILD"    # a stale cache may name another venv
-    mkdir -p "$MSG_BUILD"
-    AMENT_PREFIX_PATH="$VENV" cmake -S "$MSG_SRC" -B "$MSG_BUILD" \
-        -DCMAKE_PREFIX_PATH="$VENV" \
-        -DCMAKE_INSTALL_PREFIX="$VENV" \
-        -DPython3_EXECUTABLE="$PY" \
-        -DBUILD_TESTING=OFF \
-        > "$ROOT/build/msg_defs-configure.log" 2>&1 \
-        || { tail -n 40 "$ROOT/build/msg_defs-configure.log"; exit 1; }
-    cmake --build "$MSG_BUILD" -j "$(nproc)" > "$ROOT/build/msg_defs-build.log" 2>&1 \
-        || { tail -n 40 "$ROOT/build/msg_defs-build.log"; exit 1; }
-    cmake --install "$MSG_BUILD" > "$ROOT/build/msg_defs-install.log" 2>&1 \
-        || { tail -n 40 "$ROOT/build/msg_defs-install.log"; exit 1; }
+    "$PY" "$ROOT/scripts/build_msgs.py" --prefix "$VENV" --build-dir "$MSG_BUILD"
     "$PY" -c 'import gvpwm_msgs.msg as m; m.VideoPlan(); m.ActionCommand(); m.Task(); m.PlannerStatus(); m.EpisodeStatus()'
     stamp msgs "$MSG_HASH"
 fi
 
-# --- 5. the project, editable -----------------------------------------------------
+# --- 4. the project, editable -----------------------------------------------------
 # Dependencies are already pinned in; --no-build-isolation uses the venv's setuptools.
-PROJECT_HASH="$(hash_files "$ROOT/pyproject.toml")"
+PROJECT_HASH="$(hash_files "$ROOT/pyproject.toml" "$ROOT/setup.py" "$ROOT/setup.cfg")"
 if ! up_to_date project "$PROJECT_HASH"; then
     log "installing gvpwm_ros (editable)"
     pip_quiet install --disable-pip-version-check -q --no-deps --no-build-isolation -e "$ROOT"

@@ -264,5 +264,10 @@ class SimNode(Node):
             self.proprio_pub.publish(convert.proprio_to_msg(obs["proprio"], ep.task.task_id, ep.step, stamp))
 
 
+def main() -> int:
+    """The executable's entry point (`python sim_node/sim_node.py` or `ros2 run gvpwm_ros sim_node`)."""
+    return node.run(SimNode)
+
+
 if __name__ == "__main__":
-    sys.exit(node.run(SimNode))
+    sys.exit(main())

@@ -102,5 +102,10 @@ class VideoNode(Node):
         return align_to_steps(frames, task.horizon, task.frameskip, task.frameskip)
 
 
+def main() -> int:
+    """The executable's entry point (`python video_node/video_node.py` or `ros2 run gvpwm_ros video_node`)."""
+    return node.run(VideoNode)
+
+
 if __name__ == "__main__":
-    sys.exit(node.run(VideoNode))
+    sys.exit(main())

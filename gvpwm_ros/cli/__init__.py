@@ -20,7 +20,7 @@ import sys
 from types import ModuleType
 
 VERBS = ("data", "train", "distill-encoder", "wm-eval", "wm-average", "train-idm", "video", "eval", "launch", "record",
-         "analyze")
+         "play", "analyze")
 
 
 def _load(verb: str) -> ModuleType:

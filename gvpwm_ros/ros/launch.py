@@ -57,14 +57,22 @@ class LaunchConfig:
 
 
 def node_command(name: str) -> list[str]:
-    """The command line that runs node ``name`` (before its --ros-args)."""
-    if name == "recorder":
-        return [sys.executable, "-m", "gvpwm_ros.ros.record"]
-    script = REPO / name / f"{name}.py"
-    if not script.exists():
-        raise FileNotFoundError(f"{script} not found: gvpwm launch runs the nodes from the source tree "
-                                f"(an editable install of gvpwm_ros)")
-    return [sys.executable, str(script)]
+    """The command line that runs node ``name`` (before its --ros-args): from the source tree when gvpwm_ros is
+    imported from one (an editable install), else the installed executable (``ros2 run gvpwm_ros NAME``'s)."""
+    if (REPO / "package.xml").exists():
+        if name == "recorder":
+            return [sys.executable, "-m", "gvpwm_ros.ros.record"]
+        return [sys.executable, str(REPO / name / f"{name}.py")]
+    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+
+    try:
+        executable = Path(get_package_prefix("gvpwm_ros")) / "lib" / "gvpwm_ros" / name
+    except PackageNotFoundError:
+        executable = None
+    if executable is None or not os.access(executable, os.X_OK):
+        raise FileNotFoundError(f"{name}: gvpwm_ros is installed without a source tree and no lib/gvpwm_ros/{name} "
+                                f"is on AMENT_PREFIX_PATH (source the colcon install's setup.bash)")
+    return [str(executable)]
 
 
 def apply_overrides(data: dict, overrides: list[str]) -> dict:

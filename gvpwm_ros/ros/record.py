@@ -7,6 +7,10 @@ subscribed from the start with their own QoS (latched ones transient local); fur
 are found every discover_s. SIGINT and SIGTERM end the recording: what already arrived is drained from the
 middleware for a moment, then the bag is closed (index and metadata written), so nothing received is lost.
 
+Each topic's connection is added to the bag with its first message, with the QoS profiles its publishers offer
+then (metadata.yaml's offered_qos_profiles, as rosbag2 records them: gvpwm_ros.ros.bag_qos), so that a player can
+publish latched topics latched; a topic that carried no message is added at the end with its own profile.
+
 What was not received is counted: each message comes with its publisher's gid and publication sequence number
 (gvpwm_ros.ros.take), a gap in one publisher's numbers is that many messages lost (gvpwm_ros.ros.losses). The
 counts per topic and publisher go into metadata.yaml (custom_data, key gvpwm_ros.recorder.losses, JSON), a warning
@@ -77,7 +81,7 @@ class Recorder:
             raise ValueError(f"recorder: bag {self.path} exists already; choose a new folder")
         self.writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
         self.writer.open()
-        self.connections, self.last_message = {}, time.monotonic()
+        self.connections, self.subscribed, self.last_message = {}, {}, time.monotonic()  # subscribed: topic -> QoS
         self.namespace = self.node.get_namespace().rstrip("/")
         wanted = [t.strip() for t in p.topics.split(",") if t.strip()] or list(TOPICS)
         for name in wanted:
@@ -90,18 +94,24 @@ class Recorder:
         self.node.create_timer(LOSS_REPORT_S, self.report_losses)
         counting = ("per publisher gid" if self.taker.available else
                     f"per topic only: no publisher gid ({self.taker.reason})")
-        self.node.get_logger().info(f"recording {len(self.connections)} topics into {self.path} (depth {self.depth}; "
+        self.node.get_logger().info(f"recording {len(self.subscribed)} topics into {self.path} (depth {self.depth}; "
                                     f"losses counted from sequence numbers {counting})")
 
     def subscribe(self, topic: str, type_name: str, qos) -> None:
         from rclpy.qos import HistoryPolicy, QoSProfile
 
-        connection = self.writer.add_connection(topic, type_name, typestore=self.store)
-        self.connections[topic] = connection
+        from gvpwm_ros.ros.bag_qos import offered, to_bag
+
+        self.subscribed[topic] = (type_name, qos)
         self.ledger.add_topic(topic)
-        ledger, writer = self.ledger, self.writer
+        ledger, writer, connections = self.ledger, self.writer, self.connections
 
         def handle(data: bytes, sequence: int | None, gid: str | None) -> None:
+            connection = connections.get(topic)
+            if connection is None:  # the first message: its publishers are matched, their QoS known
+                profiles = offered(self.node, topic) or [to_bag(qos)]  # gone already: the topic's own
+                connection = connections[topic] = writer.add_connection(topic, type_name, typestore=self.store,
+                                                                        offered_qos_profiles=profiles)
             writer.write(connection, time.time_ns(), data)
             ledger.add(topic, gid, sequence, lambda: self.publisher_node(topic, gid))
             self.last_message = time.monotonic()
@@ -109,9 +119,9 @@ class Recorder:
         def callback(data: bytes, info: dict) -> None:  # rclpy's take (no draining executor): no gid
             handle(data, info.get("publication_sequence_number"), None)
 
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self.depth, reliability=qos.reliability,
-                         durability=qos.durability)
-        subscription = self.node.create_subscription(message_class(type_name), topic, callback, qos, raw=True)
+        ours = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self.depth, reliability=qos.reliability,
+                          durability=qos.durability)
+        subscription = self.node.create_subscription(message_class(type_name), topic, callback, ours, raw=True)
         self.drains[subscription] = handle
 
     def publisher_node(self, topic: str, gid: str | None) -> str:
@@ -135,7 +145,7 @@ class Recorder:
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
         for topic, types in self.node.get_topic_names_and_types():
-            if topic in self.connections or topic in IGNORED or not topic.startswith(self.namespace + "/"):
+            if topic in self.subscribed or topic in IGNORED or not topic.startswith(self.namespace + "/"):
                 continue
             type_name = types[0]
             try:
@@ -150,7 +160,12 @@ class Recorder:
             self.node.get_logger().info(f"recording {topic} ({type_name}) too")
 
     def close(self) -> None:
+        from gvpwm_ros.ros.bag_qos import to_bag
+
         counts = {t: self.writer.counts[c.id] for t, c in self.connections.items()}
+        for topic, (type_name, qos) in self.subscribed.items():  # the bag lists every recorded topic, as rosbag2's
+            if topic not in self.connections:
+                self.writer.add_connection(topic, type_name, typestore=self.store, offered_qos_profiles=[to_bag(qos)])
         self.writer.set_custom_data(LOSSES_KEY, json.dumps(self.ledger.to_dict(), separators=(",", ":")))
         self.writer.close()
         self.taker.close()
