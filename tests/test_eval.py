@@ -170,9 +170,9 @@ def test_report_table4_keeps_each_presets_ablations_apart():
                                                             "success_first_20": 0.8},
             row("no_refinement", 0.7, "tuned"), row("open_loop", 0.3, "tuned", source="mb10")]
     table4 = render_report(rows).split("## Table 4")[1].split("\n\n")[1].splitlines()[2:]
-    assert table4 == ["| no_refinement | 0.70 (n=20) |  |  |", "| open_loop |  | 0.30 (n=20) |  |",
-                      "| GVP-WM | 0.80 (n=20; 0.62 on n=50) |  |  |",
-                      "| no_refinement paper | 0.05 (n=20) |  |  |", "| GVP-WM paper | 0.10 (n=20) |  |  |"]
+    assert table4 == ["| no_refinement | 0.70 (n=20) |  |  |  |", "| open_loop |  |  | 0.30 (n=20) |  |",
+                      "| GVP-WM | 0.80 (n=20; 0.62 on n=50) |  |  |  |",
+                      "| no_refinement paper | 0.05 (n=20) |  |  |  |", "| GVP-WM paper | 0.10 (n=20) |  |  |  |"]
 
 
 def test_report_table1_gives_the_rate_over_seeds_beside_the_untagged_run():

@@ -32,6 +32,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     r.add_argument("--idm", default=None, help="inverse-dynamics checkpoint for unipi (default: shipped)")
     r.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="planner config override, JSON value (repeatable), e.g. --set I_alm=10")
+    r.add_argument("--video-seed", type=int, default=0,
+                   help="seed of the video source: the generation seed of --source generated (the paper's 0, 1, 2)")
+    r.add_argument("--generator", default=None,
+                   help="video generator checkpoint for --source generated (default: shipped; another needs --tag)")
+    r.add_argument("--plans", default=None,
+                   help="for --source generated: a folder from `gvpwm video generate` with the same seed and "
+                        "generator, read instead of generating")
     r.add_argument("--tag", default="", help="suffix naming a variant (kept out of the main tables)")
     r.add_argument("--workers", type=int, default=2)
     r.add_argument("--out", type=Path, default=Path("results/eval"))
@@ -128,7 +135,7 @@ def main(args: argparse.Namespace) -> int:
     spec = EvalSpec(env=args.env, horizon=args.horizon, method=args.method, source=args.source,
                     severity=args.severity, ablation=args.ablation, n=args.n, world_model=args.world_model,
                     idm=args.idm, overrides=parse_overrides(args.set), tag=args.tag, preset=args.preset,
-                    split=args.split)
+                    split=args.split, video_seed=args.video_seed, generator=args.generator, plans=args.plans)
     path = run_eval(spec, args.out, workers=args.workers)
     records = [r for r in run_records(spec.name, args.out / args.split) if r["task_id"] in task_ids(spec)]
     wins = sum(r["success"] for r in records)

@@ -6,7 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
-HELP = "train the first-last-frame video generator (train), pre-generate a task set's video plans (generate)"
+HELP = ("train the first-last-frame video generator (train), pre-generate a task set's video plans (generate), score "
+        "plans' physical plausibility from their pixels (quality)")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -36,6 +37,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--sampling-steps", type=int, default=20, help="DPM-Solver++ steps (default 20)")
     g.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
 
+    q = sub.add_parser("quality", help="first/last-frame fidelity and per-frame plausibility detectors over the video "
+                                       "sources of a task set (gvpwm_ros/video/quality.py)")
+    q.add_argument("--env", choices=("pusht", "wall"), required=True)
+    q.add_argument("--horizon", type=int, required=True)
+    q.add_argument("--split", choices=("val", "test"), default="val", help="task set split (default val)")
+    q.add_argument("--sources", default="", help="comma-separated video sources (default: oracle, generated and "
+                                                 "the env's synthetic corruptions)")
+    q.add_argument("--seeds", default="0", help="generation seeds of the generated source, comma-separated (0,1,2)")
+    q.add_argument("--generator", default="", help="checkpoint (default: the shipped <env>_videogen.pt)")
+    q.add_argument("--n", type=int, default=50, help="the first n tasks (default 50)")
+    q.add_argument("--out", type=Path, default=Path("results/eval"),
+                   help="results folder: writes OUT/SPLIT/video_quality.json (merged per env and T) and "
+                        "OUT/SPLIT/plans_<env>_T<T>.png (oracle above generated, 3 tasks)")
+    q.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
+
 
 def main(args: argparse.Namespace) -> int:
     import torch
@@ -58,12 +74,43 @@ def main(args: argparse.Namespace) -> int:
                                                                    ("steps", "seconds", "val_loss", "finished")}},
                          indent=1))
         return 0
+    torch.set_num_threads(args.threads)
+    if args.action == "quality":
+        return quality(args)
     from gvpwm_ros.video.generator.pregenerate import pregenerate
 
-    torch.set_num_threads(args.threads)
     index = pregenerate(args.env, args.horizon, args.out, split=args.split, seed=args.seed, generator=args.generator,
                         n=args.n, steps=args.sampling_steps)
     print(json.dumps({"out": str(args.out), "plans": len(index["files"]), "frames": index["frames"],
                       "seconds_this_run": index["seconds_this_run"], "generator": index["settings"]["generator"]},
                      indent=1))
+    return 0
+
+
+def quality(args: argparse.Namespace) -> int:
+    import cv2
+
+    from gvpwm_ros.video.quality import DETECTORS, sample_strip, score_sources
+    from gvpwm_ros.video.sources import SOURCES
+
+    sources = [s.strip() for s in args.sources.split(",") if s.strip()] or [
+        s for s in ("oracle", "generated", "mb10", "teleport", "bilocation", "morph", "rigid_violation")
+        if args.env in SOURCES[s].envs]
+    seeds = tuple(int(k) for k in args.seeds.split(",") if k.strip())
+    rows = score_sources(args.env, args.horizon, sources, args.split, args.n, seeds, args.generator)
+    folder = args.out / args.split
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "video_quality.json"
+    table = json.loads(path.read_text()) if path.exists() else {}
+    table[f"{args.env}_T{args.horizon}"] = {"env": args.env, "horizon": args.horizon, "n": args.n, "sources": rows}
+    path.write_text(json.dumps(dict(sorted(table.items())), indent=1) + "\n")
+    if "generated" in sources:
+        strip = sample_strip(args.env, args.horizon, args.split, seed=seeds[0], generator=args.generator)
+        cv2.imwrite(str(folder / f"plans_{args.env}_T{args.horizon}.png"), strip[..., ::-1])
+    print("| source | plans | start error | goal error | " + " | ".join(DETECTORS) + " |")
+    print("|---|---|---|---|" + "---|" * len(DETECTORS))
+    for source, r in rows.items():
+        print(f"| {source} | {r['plans']} | {r['start_error_mean']:.1f} | {r['goal_error_mean']:.1f} | "
+              + " | ".join(f"{r[f'{d}_plans']:.2f}" for d in DETECTORS) + " |")
+    print(f"wrote {path}")
     return 0

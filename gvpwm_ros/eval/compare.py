@@ -56,7 +56,7 @@ class Run:
         s = self.spec
         overrides = {k: v for k, v in s.get("overrides", {}).items() if with_seed or k != "seed"}
         return (s["env"], s["horizon"], s["method"], s["source"], s.get("severity"), s.get("ablation"),
-                s.get("preset"), json.dumps(overrides, sort_keys=True))
+                s.get("preset"), json.dumps(overrides, sort_keys=True), s.get("video_seed", 0))
 
 
 def load_runs(split_dir: Path) -> list[Run]:
@@ -129,7 +129,8 @@ def _baseline_of(a: Run, b: Run) -> bool:
     video source and severity, MPC-CEM and MPC-GD (which see no video) against GVP-WM's oracle run."""
     same = (a.spec["env"], a.spec["horizon"]) == (b.spec["env"], b.spec["horizon"])
     if b.spec["method"] == "unipi":
-        same &= (a.spec["source"], a.spec.get("severity")) == (b.spec["source"], b.spec.get("severity"))
+        same &= ((a.spec["source"], a.spec.get("severity"), a.spec.get("video_seed", 0))
+                 == (b.spec["source"], b.spec.get("severity"), b.spec.get("video_seed", 0)))
     else:
         same &= a.spec["source"] == "oracle"
     return same and bool(set(a.outcomes) & set(b.outcomes))
@@ -206,3 +207,47 @@ def paired_against_default_model(runs: list[Run], defaults: dict[str, str]) -> l
                 rows.append(_pair_row("world_model", run, ref))
     return sorted(rows, key=lambda r: (r["env"], r["horizon"], r["source"], r["a"]))
 
+
+
+def generated_against_baselines(runs: list[Run]) -> list[dict]:
+    """GVP-WM on generated plans (its untagged runs, one per generation seed) against UniPi on the same plans (its
+    runs of the same seeds) and MPC-CEM (no video), the task as the unit: per task, the share of A's generation
+    seeds that solved it minus B's share, tested with stats.task_difference."""
+    plain = [r for r in _untagged(runs) if r.spec.get("preset", "paper") in ("tuned", "paper")]
+    rows = []
+    for env, horizon in sorted({(r.spec["env"], r.spec["horizon"]) for r in plain}):
+        def family(method: str, source: str, preset: str | None = None) -> dict[int, Run]:
+            found: dict[int, Run] = {}
+            for r in sorted(plain, key=lambda r: r.name):
+                s = r.spec
+                if ((s["env"], s["horizon"], s["method"], s["source"]) == (env, horizon, method, source)
+                        and (preset is None or s.get("preset") == preset) and not s.get("overrides", {}).get("seed")):
+                    found.setdefault(s.get("video_seed", 0), r)
+            return found
+
+        a = family("gvpwm", "generated", "tuned")
+        if not a:
+            continue
+        for b_method, b in (("unipi", family("unipi", "generated")), ("mpc_cem", family("mpc_cem", "none"))):
+            if b_method == "unipi":
+                b = {k: v for k, v in b.items() if k in a}
+            if not b:
+                continue
+            tasks = sorted(set.intersection(*(set(r.outcomes) for r in (*a.values(), *b.values()))))
+            if not tasks:
+                continue
+            share_a = {t: sum(r.outcomes[t] for r in a.values()) / len(a) for t in tasks}
+            share_b = {t: sum(r.outcomes[t] for r in b.values()) / len(b) for t in tasks}
+            test = task_difference([share_a[t] - share_b[t] for t in tasks])
+            rows.append({"env": env, "horizon": horizon, "a": sorted(r.name for r in a.values()),
+                         "b": sorted(r.name for r in b.values()), "b_method": b_method,
+                         "video_seeds": sorted(a), "tasks": len(tasks),
+                         "a_successes": sum(r.outcomes[t] for r in a.values() for t in tasks),
+                         "a_episodes": len(tasks) * len(a),
+                         "b_successes": sum(r.outcomes[t] for r in b.values() for t in tasks),
+                         "b_episodes": len(tasks) * len(b),
+                         "tasks_a_ahead": sum(share_a[t] > share_b[t] for t in tasks),
+                         "tasks_b_ahead": sum(share_a[t] < share_b[t] for t in tasks),
+                         "difference": round(test["difference"], 4), "ci95": [round(x, 4) for x in test["ci95"]],
+                         "p_value": round(test["p_value"], 4)})
+    return rows

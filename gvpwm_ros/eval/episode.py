@@ -17,11 +17,14 @@ HISTORY = 3
 
 
 def make_problem(task: Task, source: str, resolution: int, severity: float | None = None,
-                 seed: int = 0, generator: str = "") -> PlanningProblem:
+                 seed: int = 0, generator: str = "", video_plan: np.ndarray | None = None) -> PlanningProblem:
     """The planner's view of a task: goal image, horizon and (unless source is 'none') a video plan; `generator`:
-    the checkpoint of source 'generated' (empty: the shipped one)."""
-    video = None
-    if source != "none":
+    the checkpoint of source 'generated' (empty: the shipped one); `video_plan`: the plan's frames at the model
+    step, made beforehand (a pre-generated file), instead of the source's."""
+    video = video_plan
+    if video is not None and len(video) != task.horizon + 1:
+        raise ValueError(f"a video plan for {task.task_id} needs {task.horizon + 1} frames, got {len(video)}")
+    if source != "none" and video is None:
         from gvpwm_ros.video.sources import make_video_plan
 
         video = make_video_plan(task, source, resolution, task.frameskip, severity=severity, seed=seed,
@@ -32,11 +35,11 @@ def make_problem(task: Task, source: str, resolution: int, severity: float | Non
 
 def run_episode(task: Task, planner: Planner, source: str = "oracle", resolution: int = 64,
                 severity: float | None = None, seed: int = 0, keep_frames: bool = False,
-                method: str | None = None, generator: str = "") -> dict:
+                method: str | None = None, generator: str = "", video_plan: np.ndarray | None = None) -> dict:
     """Execute the planner for task.horizon model steps and return the episode's record (JSON-ready)."""
     env = task.make_env(resolution)
     k = task.frameskip
-    problem = make_problem(task, source, resolution, severity, seed, generator)
+    problem = make_problem(task, source, resolution, severity, seed, generator, video_plan)
     planner.reset(problem)
     obs = env.observe()
     pixels, proprio, actions = [obs["pixels"]], [obs["proprio"]], []

@@ -53,6 +53,8 @@ def summarise(runs: list[compare.Run]) -> list[dict]:
             row["tag"] = tag
         if preset != "paper":
             row["preset"] = preset
+        if source == "generated":  # the generation seeds pooled in this row
+            row["video_seeds"] = sorted({r.get("video_seed", 0) for r in rs})
         stamps = [r.get("code") or {} for r in rs]  # gvpwm_ros.eval.runner.code_version, absent on older runs
         row["code_commits"] = sorted({c["commit"][:10] for c in stamps if c.get("commit")})
         models = {f"{k} {v}" for r in rs for k, v in (r.get("models") or {}).items()}  # runner.model_version
@@ -134,7 +136,7 @@ def render_report(rows: list[dict], split: str = "val", pooled: list[dict] | Non
         body.append([METHOD_NAMES[method]] + [_cell(rows, env=e, horizon=t, method=method, source="none")
                                               for e, t in SETTINGS])
     for method, preset in (("unipi", "paper"), ("gvpwm", "tuned"), ("gvpwm", "paper")):
-        for source in ("oracle", "mb10", "teleport", "bilocation", "morph", "rigid_violation"):
+        for source in ("oracle", "generated", "mb10", "teleport", "bilocation", "morph", "rigid_violation"):
             cells = [_with_seeds(_cell(rows, env=e, horizon=t, method=method, source=source, preset=preset),
                                  pooled or [], env=e, horizon=t, method=method, source=source, preset=preset)
                      for e, t in SETTINGS]
@@ -158,10 +160,10 @@ def render_report(rows: list[dict], split: str = "val", pooled: list[dict] | Non
     for preset in ("tuned", "paper"):  # each preset's ablations next to the preset itself
         for method in (*ablations, "gvpwm"):
             cells = [_cell(rows, env="pusht", horizon=25, method=method, source=s, preset=preset, first=True)
-                     for s in ("oracle", "mb10", "none")]
+                     for s in ("oracle", "generated", "mb10", "none")]
             if any(cells):
                 body.append([_display(method, preset)] + cells)
-    out += [_table(["Variant", "oracle", "mb10", "none"], body), ""]
+    out += [_table(["Variant", "oracle", "generated", "mb10", "none"], body), ""]
     variants = [r for r in rows if r.get("tag") or "severity" in r]
     if variants:
         out += ["## Other runs (tagged variants, severities)", ""]
@@ -212,7 +214,7 @@ def _p(p: float) -> str:
 
 
 def render_comparisons(pooled: list[dict], baselines: list[dict], models: list[dict],
-                       seeded: list[dict] | None = None) -> str:
+                       seeded: list[dict] | None = None, generated: list[dict] | None = None) -> str:
     """The report's sections on uncertainty (compare.py's rows): seeds pooled with intervals, and the paired tests."""
     def table(header: list[str], body: list[list[str]]) -> str:
         return _table(header, body) if body else "(none among these runs)"
@@ -259,6 +261,17 @@ def render_comparisons(pooled: list[dict], baselines: list[dict], models: list[d
                     f"{r['a_successes']}/{r['a_episodes']}", f"{r['b_successes']}/{r['tasks']}",
                     str(r["tasks_a_ahead"]), str(r["tasks_b_ahead"]), f"{r['difference']:+.3f}",
                     f"{r['ci95'][0]:+.3f} to {r['ci95'][1]:+.3f}", _p(r["p_value"])] for r in seeded or []])]
+    if generated:
+        out += ["", "On generated video plans (source generated, the video generator trained here), over the generation "
+                "seeds: GVP-WM against UniPi on the same plans and against MPC-CEM (no video), the task as the unit "
+                "as above (per task, the share of A's generation seeds that solved it minus B's share).", ""]
+        out += [table(["env", "T", "generation seeds", "B", "tasks", "A solved", "B solved", "A ahead", "B ahead",
+                       "A - B", "95 % interval", "p"],
+                      [[r["env"], str(r["horizon"]), seed_list(r["video_seeds"]), METHOD_NAMES[r["b_method"]],
+                        str(r["tasks"]), f"{r['a_successes']}/{r['a_episodes']}",
+                        f"{r['b_successes']}/{r['b_episodes']}", str(r["tasks_a_ahead"]), str(r["tasks_b_ahead"]),
+                        f"{r['difference']:+.3f}", f"{r['ci95'][0]:+.3f} to {r['ci95'][1]:+.3f}", _p(r["p_value"])]
+                       for r in generated])]
     out += ["", "World-model variants against the shipped default, with the same planner seed and settings:", ""]
     out += [table(header, rows(models))]
     return "\n".join(out) + "\n"
@@ -351,11 +364,42 @@ def plot_intervals(pooled: list[dict], out_dir: Path) -> list[Path]:
     return [path]
 
 
+def render_quality(split_dir: Path) -> str:
+    """The plan-quality table (`gvpwm video quality`: OUT/SPLIT/video_quality.json) and the sample plans beside it;
+    empty when the split has none."""
+    path = split_dir / "video_quality.json"
+    if not path.exists():
+        return ""
+    from gvpwm_ros.video.quality import DETECTORS
+
+    table = json.loads(path.read_text())
+    out = ["## Plan quality", "",
+           "What the video plans get wrong, read from their pixels at the model step (`gvpwm video quality`, "
+           "gvpwm_ros/video/quality.py): the mean absolute error of the first and last frames against o_0 and o_g "
+           "(grey levels), and the share of plans each detector flags (agent missing in a frame, bilocation, "
+           "teleportation, morphological drift of the block, rigid-body violation). The oracle shows what the "
+           "detectors say of the expert's own plans; the corruptions, that they fire.", ""]
+    body = []
+    for key, entry in table.items():
+        for source, r in entry["sources"].items():
+            seeds = f" (seeds {seed_list(r['seeds'])})" if source == "generated" else ""
+            body.append([f"{'Push-T' if entry['env'] == 'pusht' else 'Wall'} T={entry['horizon']}", source + seeds,
+                         str(r["plans"]), f"{r['start_error_mean']:.1f}", f"{r['goal_error_mean']:.1f}"]
+                        + [f"{r[f'{d}_plans']:.2f}" for d in DETECTORS])
+    out += [_table(["setting", "source", "plans", "start error", "goal error", *DETECTORS], body), ""]
+    strips = sorted(split_dir.glob("plans_*.png"))
+    if strips:
+        out += ["Sample plans, oracle above generated, three tasks each, start to goal:", ""]
+        out += [f"![{p.stem}]({p.name})" for p in strips] + [""]
+    return "\n".join(out) + "\n"
+
+
 def comparisons(runs: list[compare.Run]) -> dict:
     """Seeds pooled and the paired tests over a split's runs (gvpwm_ros/eval/compare.py)."""
     defaults = compare.default_checkpoints({r.spec["env"] for r in runs})
     return {"seeds_pooled": compare.pool_seeds(runs), "paired_baselines": compare.paired_against_baselines(runs),
             "seeds_against_baselines": compare.seeds_against_baselines(runs),
+            "generated_against_baselines": compare.generated_against_baselines(runs),
             "paired_world_models": compare.paired_against_default_model(runs, defaults),
             "default_world_models": defaults}
 
@@ -375,9 +419,10 @@ def write_report(split_dir: Path) -> tuple[Path, Path]:
     (split_dir / "comparisons.json").write_text(json.dumps(compared, indent=1) + "\n")
     figures = plot_report(rows, split_dir) + plot_intervals(compared["seeds_pooled"], split_dir)
     uncertainty = render_comparisons(compared["seeds_pooled"], compared["paired_baselines"],
-                                     compared["paired_world_models"], compared["seeds_against_baselines"])
+                                     compared["paired_world_models"], compared["seeds_against_baselines"],
+                                     compared["generated_against_baselines"])
     plots = "\n".join(f"![{p.stem}]({p.name})" for p in figures)
-    text = (render_report(rows, split_dir.name, compared["seeds_pooled"]) + "\n" + uncertainty + "\n## Plots\n\n"
-            + plots + "\n")
+    text = (render_report(rows, split_dir.name, compared["seeds_pooled"]) + "\n" + render_quality(split_dir)
+            + uncertainty + "\n## Plots\n\n" + plots + "\n")
     report.write_text(text)
     return summary, report

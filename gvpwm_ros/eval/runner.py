@@ -51,6 +51,13 @@ class EvalSpec:
     """Planner config overrides by field name."""
     tag: str = ""
     """Suffix for the run's name (to keep variants with other overrides apart)."""
+    video_seed: int = 0
+    """The video source's seed: a generated plan's noise (the paper's generation seed), a corruption's draw."""
+    generator: str | None = None
+    """The video generator's checkpoint for source generated (default: shipped); another one needs a tag."""
+    plans: str | None = None
+    """For source generated: a folder of pre-generated plans (`gvpwm video generate`) to read instead of generating;
+    its index must name the same seed and generator."""
     resolution: int = 64
 
     def __post_init__(self) -> None:
@@ -73,6 +80,12 @@ class EvalSpec:
         from gvpwm_ros.data.tasks import check_split
 
         check_split(self.split)
+        if (self.generator or self.plans) and self.source != "generated":
+            raise ValueError("--generator and --plans apply to --source generated only")
+        if self.generator and not self.tag:
+            raise ValueError("a generator other than the shipped one needs a --tag (its runs are a variant)")
+        if self.video_seed < 0:
+            raise ValueError(f"video_seed must be >= 0, got {self.video_seed}")
 
     @property
     def name(self) -> str:
@@ -83,6 +96,8 @@ class EvalSpec:
             parts.append(f"s{self.severity:g}")
         if self.ablation:
             parts.append(self.ablation)
+        if self.video_seed:
+            parts.append(f"v{self.video_seed}")
         if self.tag:
             parts.append(self.tag)
         return "_".join(parts)
@@ -119,12 +134,20 @@ def _run_one(task_id: str) -> dict:
 
     spec: EvalSpec = _WORKER["spec"]
     before = cpu_jiffies()
-    record = run_episode(_WORKER["tasks"][task_id], _WORKER["planner"], spec.source, spec.resolution,
-                         severity=spec.severity, method=spec.label)
+    task = _WORKER["tasks"][task_id]
+    plan = None
+    if spec.plans:
+        from gvpwm_ros.video.generator.files import read_plan
+
+        plan = read_plan(spec.plans, task, spec.resolution)
+    record = run_episode(task, _WORKER["planner"], spec.source, spec.resolution, severity=spec.severity,
+                         method=spec.label, seed=spec.video_seed, generator=spec.generator or "", video_plan=plan)
     # The host's steal can come and go within a run: the share over this episode says how its plan_s was slowed.
     machine = {**_WORKER["machine"], "episode_steal": steal_share(before, cpu_jiffies())}
     record.update(setting=spec.name, ablation=spec.ablation, tag=spec.tag, preset=spec.preset, split=spec.split,
                   machine=machine)
+    if spec.source == "generated":
+        record["video_seed"] = spec.video_seed
     planner = _WORKER["planner"]
     if getattr(getattr(planner, "config", None), "compile", False):  # compiled, or fallen back to eager?
         record.update(compiled=planner.compiled is not None, compile_s=planner.compile_s)
@@ -161,7 +184,12 @@ def model_version(spec: EvalSpec) -> dict:
 
     kind, path = (("idm", spec.idm or default_checkpoint(spec.env, "idm")) if spec.method == "unipi"
                   else ("world_model", spec.world_model or default_checkpoint(spec.env, "wm")))
-    return {kind: checkpoint_digest(path)}
+    models = {kind: checkpoint_digest(path)}
+    if spec.source == "generated":
+        from gvpwm_ros.video.generator.checkpoint import generator_path
+
+        models["video_generator"] = checkpoint_digest(generator_path(spec.generator or "", spec.env))
+    return models
 
 
 def run_eval(spec: EvalSpec, out_dir: Path = RESULTS_DIR, workers: int = 2, progress: bool = True) -> Path:
@@ -182,6 +210,14 @@ def run_eval(spec: EvalSpec, out_dir: Path = RESULTS_DIR, workers: int = 2, prog
     wanted = [t.task_id for t in tasks[: spec.n]]
     todo = [t for t in wanted if t not in finished]
     code, models = code_version(), model_version(spec)  # a missing checkpoint fails here, before the spec is written
+    if spec.plans:
+        import hashlib
+
+        from gvpwm_ros.video.generator.checkpoint import generator_path
+        from gvpwm_ros.video.generator.files import check_plans
+
+        sha = hashlib.sha256(generator_path(spec.generator or "", spec.env).read_bytes()).hexdigest()
+        check_plans(spec.plans, spec.env, spec.horizon, spec.split, spec.video_seed, sha)
     (path.with_suffix(".spec.json")).write_text(json.dumps(asdict(spec), indent=1))
     bar = tqdm(total=spec.n, initial=spec.n - len(todo), desc=spec.name, unit="ep", disable=not progress)
     wins = sum(bool(finished[t]["success"]) for t in wanted if t in finished)
