@@ -16,6 +16,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Proprioception.msg"
   "msg/Task.msg"
   "msg/VideoPlan.msg"
+  "srv/EpisodeHistory.srv"
   DEPENDENCIES builtin_interfaces std_msgs sensor_msgs
 )
 

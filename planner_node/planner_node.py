@@ -11,7 +11,9 @@ Solves run in a PlanningWorker thread, so the executor stays free: a new task or
 starts only when a compile (planner_overrides {"compile": true}) is done. /diagnostics (1 Hz, steady clock):
 the last solve's time against the model step (WARN when over it with realtime), waiting for a task or its plan
 (WARN), recent rejections (WARN), a planner that cannot be built (ERROR, sent before the node exits 2). With
-use_sim_time the stamps it writes are /clock's.
+use_sim_time the stamps it writes are /clock's. Started mid-episode (a restart), it asks sim_node's episode_history
+service for the episode so far and replays the solves it missed before planning the current step, so a lockstep
+episode goes on as if the planner had never stopped; without the service it plans from a fresh history (logged).
 
     python planner_node/planner_node.py --ros-args --params-file planner.yaml
 """
@@ -25,6 +27,7 @@ import time
 
 import numpy as np
 from gvpwm_msgs.msg import ActionCommand, PlannerStatus, Proprioception, Task, VideoPlan
+from gvpwm_msgs.srv import EpisodeHistory
 from rclpy.duration import Duration
 from rclpy.node import Node
 from sensor_msgs.msg import Image
@@ -35,7 +38,7 @@ from gvpwm_ros.ros.node_params import PLANNER_NODE
 from gvpwm_ros.ros.params import declare
 from gvpwm_ros.ros.planning_worker import (Job, ObservationHistory, PlanningWorker, ProblemSpec, StampPairs,
                                            align_plan, imagined_frames, method_uses_video, parse_overrides,
-                                           parse_prepare)
+                                           parse_prepare, recover_history)
 
 STATUS_KEYS = ("cost_total", "cost_video", "cost_goal", "cost_action", "dynamics_violation")
 PENDING_PLANS_KEPT = 4  # video plans kept for tasks not received yet
@@ -71,6 +74,8 @@ class PlannerNode(Node):
         self.generation, self.latest, self.pairs = 0, None, StampPairs()
         self.answered: dict[int, None] = {}  # stamps (ns) whose command was published, oldest first
         self.in_flight: set[int] = set()  # stamps submitted to the worker, not answered yet
+        self.history_client = self.create_client(EpisodeHistory, "episode_history")
+        self.recovery: int | None = None  # the generation whose history was asked for (once per task and plan)
         self.action_pub = self.create_publisher(ActionCommand, "action", qos.COMMAND)
         self.status_pub = self.create_publisher(PlannerStatus, "planner_status", qos.STATUS)
         self.imagined_pub = self.create_publisher(VideoPlan, "imagined", qos.STATUS) if self.p.publish_imagined else None
@@ -188,6 +193,8 @@ class PlannerNode(Node):
         if (self.action_pub.get_subscription_count() < self.p.wait_for_subscribers
                 or self.status_pub.get_subscription_count() < self.p.wait_for_subscribers - 1):
             return  # the recorder has not matched our publishers yet: answering now would leave commands unrecorded
+        if step > 0 and not self.history.pixels and self.recovery != self.generation:
+            return self.recover(stamp, task_id, step)  # a mid-episode start: the episode so far first
         try:
             with self.lock:
                 self.history.add_observation(step, pixels, proprio)
@@ -198,6 +205,45 @@ class PlannerNode(Node):
             return self.reject(f"observation for step {step}", str(exc))
         replaced = self.worker.submit(job)
         if replaced is not None:  # superseded before it ran: not answered, a re-send is solved again
+            self.unmark(replaced)
+
+    def recover(self, stamp, task_id: str, step: int) -> None:
+        """Ask sim_node for the episode so far; its answer (on_history) rebuilds the history and submits this step
+        with the missed solves to replay. Without the service: plan from a fresh history, as before."""
+        self.recovery = self.generation
+        if not self.history_client.service_is_ready():
+            self.get_logger().warning(f"started at step {step} of {task_id} and no episode_history service: planning "
+                                      "from the observations seen from now on")
+            return self.on_observation(*self.latest) if self.latest else None
+        key = convert.time_to_ns(stamp)
+        self.in_flight.add(key)  # re-sends wait for the answer
+        generation = self.generation
+        future = self.history_client.call_async(EpisodeHistory.Request(task_id=task_id))
+        future.add_done_callback(lambda f: self.on_history(f, generation, key, stamp, task_id, step))
+
+    def on_history(self, future, generation: int, key: int, stamp, task_id: str, step: int) -> None:
+        self.in_flight.discard(key)
+        if generation != self.generation or self.closing:
+            return
+        try:
+            response = future.result()
+            if not response.found or response.task_id != task_id or response.step < step:
+                raise ValueError(f"sim_node holds no episode of {task_id} up to step {step}")
+            n = step + 1  # the observations up to the one being answered
+            pixels = [convert.msg_to_image(m, self.p.resolution) for m in response.observations[:n]]
+            proprio = [convert.msg_to_proprio(m, env=self.task.env, max_abs=self.p.max_proprio_abs)
+                       for m in response.proprio[:n]]
+            executed = [convert.msg_to_action(m) for m in response.executed[:step]]
+            with self.lock:
+                self.history, replay = recover_history(self.task.frameskip, pixels, proprio, executed)
+                job = Job(self.generation, task_id, step, self.history.history(step), stamp, replay=replay)
+                self.in_flight.add(key)
+        except Exception as exc:  # a failed call or a bad answer: plan from what is seen from now on
+            self.reject(f"episode history of {task_id}", f"{type(exc).__name__}: {exc}")
+            return self.on_observation(*self.latest) if self.latest else None
+        self.get_logger().info(f"resuming {task_id} at step {step}: replaying {step} solve(s) of the episode so far")
+        replaced = self.worker.submit(job)
+        if replaced is not None:
             self.unmark(replaced)
 
     def unmark(self, job: Job) -> None:

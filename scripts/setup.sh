@@ -56,7 +56,7 @@ fi
 # Rebuilt when its sources or the dependencies change (a reinstalled ROS wheel brings back its builder's include
 # paths, which scripts/build_msgs.py fixes first: see docs/ros2-on-pip.md).
 MSG_FILES=("$MSG_SRC/CMakeLists.txt" "$MSG_SRC/package.xml" "$ROOT/scripts/build_msgs.py")
-MSG_FILES+=("$MSG_SRC"/msg/*.msg)
+MSG_FILES+=("$MSG_SRC"/msg/*.msg "$MSG_SRC"/srv/*.srv)
 MSG_HASH="$(printf '%s %s\n' "$(hash_files "${MSG_FILES[@]}")" "$DEPS_HASH" | sha256sum | cut -d' ' -f1)"
 if ! up_to_date msgs "$MSG_HASH"; then
     log "building msg_defs/ (gvpwm_msgs) into the venv (about 20 s)"

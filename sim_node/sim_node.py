@@ -22,6 +22,7 @@ import time
 import numpy as np
 from builtin_interfaces.msg import Time
 from gvpwm_msgs.msg import ActionCommand, EpisodeStatus, Proprioception, Task
+from gvpwm_msgs.srv import EpisodeHistory
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.duration import Duration
 from rclpy.node import Node
@@ -71,6 +72,7 @@ class SimNode(Node):
         self.clock_pub = self.create_publisher(Clock, "/clock", qos.CLOCK)
         self.create_subscription(ActionCommand, "action", self.on_action, qos.COMMAND)
         self.create_subscription(Empty, "reset", self.on_reset, qos.COMMAND)
+        self.create_service(EpisodeHistory, "episode_history", self.on_history)
         self.waiting = True  # for the subscribers, then start_delay_s
         self.create_timer(0.05, self.on_timer, clock=self.steady)
         self.diagnostics = node.Diagnostics(self, "simulation", self.report)
@@ -178,9 +180,25 @@ class SimNode(Node):
         obs = ep.observe()
         self.obs_stamp, self.sent_at = stamp, time.monotonic()
         self.observed_at = self.sent_at
+        ep.log_observation(stamp, obs)
         self.image_pub.publish(convert.image_to_msg(obs["pixels"], stamp))
         self.proprio_pub.publish(convert.proprio_to_msg(obs["proprio"], ep.task.task_id, ep.step, stamp))
         self.publish_status()
+
+    def on_history(self, request: EpisodeHistory.Request, response: EpisodeHistory.Response):
+        """The running episode so far, for a planner that (re)starts mid-episode."""
+        ep = self.episode
+        if ep is None or ep.ended or request.task_id != ep.task.task_id:
+            response.found = False
+            return response
+        response.found, response.task_id, response.step = True, ep.task.task_id, len(ep.observations) - 1
+        response.observations = [convert.image_to_msg(pixels, stamp) for stamp, pixels, _ in ep.observations]
+        response.proprio = [convert.proprio_to_msg(values, ep.task.task_id, i, stamp)
+                            for i, (stamp, _, values) in enumerate(ep.observations)]
+        response.executed = [convert.action_to_msg(chunk, i, ep.task.task_id, ep.observations[i][0], Time())
+                             for i, chunk in enumerate(ep.executed_chunks[: len(ep.observations) - 1])]
+        self.get_logger().info(f"episode history of {ep.task.task_id} sent: {len(ep.observations)} observations")
+        return response
 
     def publish_status(self) -> None:
         if self.episode is not None:

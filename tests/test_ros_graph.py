@@ -275,16 +275,21 @@ def test_bad_messages_are_rejected_counted_and_the_nodes_go_on(assets, ros_env, 
     assert codes == [0, 0]
 
 
-def test_planner_killed_and_restarted_mid_episode_the_episode_ends(assets, ros_env, tmp_path, probe):
+@pytest.mark.parametrize("killed_after", [1, HORIZON - 1])  # an early and a late step
+def test_a_planner_killed_mid_episode_is_replaced_and_the_episode_is_the_uninterrupted_one(assets, ros_env, tmp_path,
+                                                                                           probe, killed_after):
+    """SIGKILL after `killed_after` executed steps; the new planner asks sim_node for the episode so far, replays the
+    solves it missed and plans on: every executed action and the outcome are run_episode's."""
     params = node_params(assets, sim_node={"step_period_s": 1.0, "exit_when_done": True, "wait_for_subscribers": 2})
     processes = {n: start_node(n, params[n], ros_env, tmp_path / f"{n}.log") for n in ("sim_node", "video_node",
                                                                                        "planner_node")}
     try:
         probe.listen("executed_action", "episode_status", "observation")  # the 2nd observation subscriber
-        probe.spin_until(lambda: probe.received["executed_action"], 60, "step 0 executed", processes.values())
+        probe.spin_until(lambda: len(probe.received["executed_action"]) >= killed_after, 60,
+                         f"{killed_after} step(s) executed", processes.values())
         processes["planner_node"].kill()  # SIGKILL: no goodbye
         processes["planner_node"].wait()
-        assert [m.step_index for m in probe.received["executed_action"]] == [0]
+        assert [m.step_index for m in probe.received["executed_action"]] == list(range(killed_after))
         processes["planner_node"] = start_node("planner_node", params["planner_node"], ros_env,
                                                tmp_path / "planner_node_2.log")
         probe.spin_until(lambda: any(m.done for m in probe.received["episode_status"]), 90, "the episode's end",
@@ -294,6 +299,15 @@ def test_planner_killed_and_restarted_mid_episode_the_episode_ends(assets, ros_e
     finally:
         codes = {n: stop(p) for n, p in processes.items()}
     assert codes == {"sim_node": 0, "video_node": 0, "planner_node": 0}
+    log = (tmp_path / "planner_node_2.log").read_text()
+    assert f"resuming {probe.received['executed_action'][0].task_id} at step {killed_after}" in log, log
+    _, reference = reference_episode(assets)
+    executed = np.stack([np.asarray(m.actions).reshape(-1, 2) for m in probe.received["executed_action"]])
+    np.testing.assert_array_equal(executed.reshape(len(reference["actions"]), 2),
+                                  np.asarray(reference["actions"], dtype=np.float32))
+    status = [m for m in probe.received["episode_status"] if m.done][-1]
+    assert status.success == reference["success"]
+    assert status.position_error == pytest.approx(reference["position_error"], rel=1e-6)
 
 
 def test_realtime_mode_runs_on_the_simulator_clock(assets, ros_env, tmp_path, probe):

@@ -314,3 +314,32 @@ def test_launch_makes_sim_and_planner_wait_for_the_recorder(tmp_path):
     recorded = waits(f"launch:\n  record: {tmp_path / 'bag'}\nnodes:\n  sim_node: {{}}\n  planner_node: {{}}\n")
     assert recorded["sim_node"] == 2 and recorded["planner_node"] == 2
     assert waits("nodes:\n  planner_node: {}\n")["planner_node"] == 0
+
+
+def test_recover_history_rebuilds_each_steps_history_as_the_planner_had_it():
+    """A mid-episode start's history and replay equal what an uninterrupted planner's ObservationHistory held."""
+    from gvpwm_ros.ros.planning_worker import ObservationHistory, recover_history
+
+    rng = np.random.default_rng(0)
+    pixels = [rng.integers(0, 255, (8, 8, 3), dtype=np.uint8) for _ in range(6)]
+    proprio = [rng.normal(size=4) for _ in range(6)]
+    chunks = [rng.normal(size=(5, 2)).astype(np.float32) for _ in range(5)]
+    live, expected = ObservationHistory(5), []
+    for step in range(6):
+        live.add_observation(step, pixels[step], proprio[step])
+        expected.append(live.history(step))
+        if step < 5:
+            live.add_action(step, chunks[step])
+    history, replay = recover_history(5, pixels, proprio, chunks)
+    assert [s for s, _, _ in replay] == [0, 1, 2, 3, 4]
+    for (step, got, chunk), want in zip(replay, expected):
+        for name in ("pixels", "proprio", "actions"):
+            np.testing.assert_array_equal(getattr(got, name), getattr(want, name))
+        np.testing.assert_array_equal(chunk, chunks[step])
+    final = history.history(5)
+    for name in ("pixels", "proprio", "actions"):
+        np.testing.assert_array_equal(getattr(final, name), getattr(expected[5], name))
+    with pytest.raises(ValueError, match="n \\+ 1 observations and n executed chunks"):
+        recover_history(5, pixels, proprio, chunks[:3])
+    with pytest.raises(ValueError, match="expected \\(5, 2\\)"):
+        recover_history(5, pixels[:2], proprio[:2], [np.zeros((4, 2))])

@@ -124,6 +124,29 @@ class Job:
     history: History
     observation_stamp: object  # builtin_interfaces/Time, echoed in the command
     received_s: float = field(default_factory=time.perf_counter)
+    replay: tuple = ()
+    """(step, History, executed chunk) of the steps before `step`, solved first in order by a planner that starts
+    mid-episode (recover_history): its warm starts and random draws then are the uninterrupted planner's."""
+
+
+def recover_history(frameskip: int, pixels: list[np.ndarray], proprio: list[np.ndarray],
+                    executed: list[np.ndarray]) -> tuple[ObservationHistory, tuple]:
+    """A mid-episode start's history and replay from an episode's observations of steps 0..n and the chunks executed
+    in steps 0..n-1 (sim_node's episode_history): the ObservationHistory as it stands at step n, and the
+    (step, History, executed chunk) of steps 0..n-1, each the history the planner had at that step."""
+    if len(pixels) != len(proprio) or len(executed) != len(pixels) - 1 or not pixels:
+        raise ValueError(f"an episode history needs n + 1 observations and n executed chunks, got {len(pixels)} "
+                         f"images, {len(proprio)} proprioception and {len(executed)} chunks")
+    history, replay = ObservationHistory(frameskip), []
+    for step, (image, values) in enumerate(zip(pixels, proprio)):
+        history.add_observation(step, image, values)
+        if step < len(executed):
+            chunk = np.asarray(executed[step], dtype=np.float64)
+            if chunk.shape != (frameskip, 2):
+                raise ValueError(f"executed chunk of step {step} has shape {chunk.shape}, expected ({frameskip}, 2)")
+            replay.append((step, history.history(step), chunk))
+            history.add_action(step, chunk)
+    return history, tuple(replay)
 
 
 def method_uses_video(method: str, ablation: str = "", overrides: dict | None = None, preset: str = "tuned") -> bool:
@@ -245,7 +268,13 @@ class PlanningWorker:
                 if job is None or job.generation != spec.generation:
                     continue  # nothing to plan yet, or a job made for an older task or plan
                 t0 = time.perf_counter()
+                replay_diff = 0.0
+                for step, history, executed in job.replay:  # a mid-episode start: the solves it missed, in order
+                    actions = np.asarray(self._planner.plan(history, step).actions, dtype=np.float64)
+                    replay_diff = max(replay_diff, float(np.abs(actions - executed).max()))
                 result = self._planner.plan(job.history, job.step)
+                if job.replay:
+                    result.info.update(recovered_steps=len(job.replay), replay_max_abs_diff=replay_diff)
                 seconds = time.perf_counter() - t0
                 if self.current_generation() == job.generation:  # the task or plan did not change meanwhile
                     self._on_result(job, result, seconds)

@@ -27,6 +27,11 @@ class Episode:
         self.executed: list[np.ndarray] = []  # real time: the env actions of the running model step
         self.held = 0
         self.ended = False  # set by sim_node when the episode is over (done, or aborted by a reset)
+        # What a planner that starts mid-episode needs (sim_node's episode_history service): each model step's
+        # observation as published (stamp, pixels, proprio) and each executed chunk. At most max_horizon + 1 of
+        # 64 px frames: bounded by the task's checked horizon.
+        self.observations: list[tuple[object, np.ndarray, np.ndarray]] = []
+        self.executed_chunks: list[np.ndarray] = []
 
     @property
     def done(self) -> bool:
@@ -40,6 +45,7 @@ class Episode:
         assert not self.done and chunk.shape == (self.k, 2)
         for action in np.asarray(chunk, dtype=np.float64):
             _, _, _, _, self.info = self.env.step(action)
+        self.executed_chunks.append(np.array(chunk, dtype=np.float32))
         self.step += 1
         self.env_step += self.k
 
@@ -68,7 +74,12 @@ class Episode:
 
     def take_executed(self) -> np.ndarray:
         chunk, self.executed = np.stack(self.executed), []
+        self.executed_chunks.append(chunk.astype(np.float32))
         return chunk
+
+    def log_observation(self, stamp, obs: dict) -> None:
+        """The observation of the current step, as published (once per step; re-sends are the same)."""
+        self.observations.append((stamp, obs["pixels"].copy(), np.asarray(obs["proprio"], dtype=np.float64)))
 
     def status(self, rejected: int = 0, last_rejection: str = "", stale: int = 0, held: int = 0) -> EpisodeStatusData:
         info = self.info
