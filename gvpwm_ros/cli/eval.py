@@ -40,7 +40,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="for --source generated: a folder from `gvpwm video generate` with the same seed and "
                         "generator, read instead of generating")
     r.add_argument("--tag", default="", help="suffix naming a variant (kept out of the main tables)")
-    r.add_argument("--workers", type=int, default=2)
+    r.add_argument("--workers", type=int, default=2, help="parallel episodes: processes, or Ray actors")
+    r.add_argument("--backend", choices=("local", "ray"), default="local",
+                   help="local: a process pool on this host (default); ray: one episode per Ray task")
+    r.add_argument("--address", default=None,
+                   help="with --backend ray: the cluster (auto, HOST:6379, ray://HOST:10001); default a local "
+                        "instance on this host")
+    r.add_argument("--cpus-per-task", type=float, default=1.0, help="with --backend ray: CPUs per actor (1)")
+    r.add_argument("--gpus-per-task", type=float, default=0.0, help="with --backend ray: GPUs per actor (0)")
     r.add_argument("--out", type=Path, default=Path("results/eval"))
     p = sub.add_parser("report", help="fold a split's working runs into its table (OUT/SPLIT/records.jsonl.gz), then "
                                       "write summary.json, REPORT.md (with intervals and paired tests), "
@@ -136,7 +143,15 @@ def main(args: argparse.Namespace) -> int:
                     severity=args.severity, ablation=args.ablation, n=args.n, world_model=args.world_model,
                     idm=args.idm, overrides=parse_overrides(args.set), tag=args.tag, preset=args.preset,
                     split=args.split, video_seed=args.video_seed, generator=args.generator, plans=args.plans)
-    path = run_eval(spec, args.out, workers=args.workers)
+    ray_options = None
+    if args.backend == "ray":
+        from gvpwm_ros.eval.ray_backend import RayOptions
+
+        ray_options = RayOptions(args.address, args.cpus_per_task, args.gpus_per_task)
+    path = run_eval(spec, args.out, workers=args.workers, backend=args.backend, ray_options=ray_options)
+    failed = path.with_suffix(".failed.jsonl")
+    if failed.exists():
+        print(f"{sum(1 for _ in failed.open())} episode(s) could not be run: {failed} (a re-run tries them again)")
     records = [r for r in run_records(spec.name, args.out / args.split) if r["task_id"] in task_ids(spec)]
     wins = sum(r["success"] for r in records)
     plan = sum(r["plan_s"] for r in records) / len(records)

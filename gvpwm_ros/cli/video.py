@@ -36,6 +36,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--n", type=int, default=None, help="the first n tasks (default all)")
     g.add_argument("--sampling-steps", type=int, default=20, help="DPM-Solver++ steps (default 20)")
     g.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
+    g.add_argument("--backend", choices=("local", "ray"), default="local",
+                   help="local (default) or ray: one plan per Ray task (docs/cluster.md)")
+    g.add_argument("--address", default=None, help="with --backend ray: the cluster (default a local instance)")
+    g.add_argument("--cpus-per-task", type=float, default=1.0, help="with --backend ray: CPUs per plan (1)")
+    g.add_argument("--gpus-per-task", type=float, default=0.0, help="with --backend ray: GPUs per plan (0)")
 
     q = sub.add_parser("quality", help="first/last-frame fidelity and per-frame plausibility detectors over the video "
                                        "sources of a task set (gvpwm_ros/video/quality.py)")
@@ -79,8 +84,13 @@ def main(args: argparse.Namespace) -> int:
         return quality(args)
     from gvpwm_ros.video.generator.pregenerate import pregenerate
 
+    ray_options = None
+    if args.backend == "ray":
+        from gvpwm_ros.eval.ray_backend import RayOptions
+
+        ray_options = RayOptions(args.address, args.cpus_per_task, args.gpus_per_task)
     index = pregenerate(args.env, args.horizon, args.out, split=args.split, seed=args.seed, generator=args.generator,
-                        n=args.n, steps=args.sampling_steps)
+                        n=args.n, steps=args.sampling_steps, backend=args.backend, ray_options=ray_options)
     print(json.dumps({"out": str(args.out), "plans": len(index["files"]), "frames": index["frames"],
                       "seconds_this_run": index["seconds_this_run"], "generator": index["settings"]["generator"]},
                      indent=1))

@@ -2,7 +2,8 @@
 
 One JSON record per episode is appended to a JSONL file named after the setting, so a run is resumable (finished
 task ids are skipped) and several settings can be compared later by `gvpwm eval report`. Episodes run in parallel
-worker processes, each with one torch thread (two single-thread workers beat one two-thread worker here).
+worker processes, each with one torch thread (two single-thread workers beat one two-thread worker here), or on Ray
+(backend "ray", gvpwm_ros/eval/ray_backend.py: one episode per task, on a cluster or a local instance).
 """
 
 from __future__ import annotations
@@ -192,8 +193,13 @@ def model_version(spec: EvalSpec) -> dict:
     return models
 
 
-def run_eval(spec: EvalSpec, out_dir: Path = RESULTS_DIR, workers: int = 2, progress: bool = True) -> Path:
-    """Run (or resume) a setting; returns its JSONL path, OUT_DIR/<split>/runs/<name>.jsonl."""
+def run_eval(spec: EvalSpec, out_dir: Path = RESULTS_DIR, workers: int = 2, progress: bool = True,
+             backend: str = "local", ray_options=None) -> Path:
+    """Run (or resume) a setting; returns its JSONL path, OUT_DIR/<split>/runs/<name>.jsonl. backend: "local" (a
+    process pool of `workers`) or "ray" (`workers` actors; ray_options: a ray_backend.RayOptions). Episodes that
+    could not be run (a Ray actor died twice) go to <name>.failed.jsonl and are tried again by the next run."""
+    if backend not in ("local", "ray"):
+        raise ValueError(f"backend must be local or ray, got {backend!r}")
     from gvpwm_ros.data.tasks import load_taskset
 
     tasks, _ = load_taskset(spec.env, spec.horizon, verify=1, split=spec.split)
@@ -221,8 +227,14 @@ def run_eval(spec: EvalSpec, out_dir: Path = RESULTS_DIR, workers: int = 2, prog
     (path.with_suffix(".spec.json")).write_text(json.dumps(asdict(spec), indent=1))
     bar = tqdm(total=spec.n, initial=spec.n - len(todo), desc=spec.name, unit="ep", disable=not progress)
     wins = sum(bool(finished[t]["success"]) for t in wanted if t in finished)
+    failed_path = path.with_suffix(".failed.jsonl")
+    failed_path.unlink(missing_ok=True)  # this run tries them again
     with path.open("a") as f, ExitStack() as stack:
-        if workers > 1 and len(todo) > 1:
+        if backend == "ray" and todo:
+            from gvpwm_ros.eval.ray_backend import RayOptions, run_episodes
+
+            records = run_episodes(asdict(spec), todo, workers, ray_options or RayOptions())
+        elif workers > 1 and len(todo) > 1:
             pool = stack.enter_context(get_context("spawn").Pool(workers, initializer=_init_worker,
                                                                  initargs=(asdict(spec),)))
             records = pool.imap_unordered(_run_one, todo)
@@ -230,6 +242,11 @@ def run_eval(spec: EvalSpec, out_dir: Path = RESULTS_DIR, workers: int = 2, prog
             _init_worker(asdict(spec))
             records = map(_run_one, todo)
         for record in records:
+            if record.get("failed"):
+                with failed_path.open("a") as failed:
+                    failed.write(json.dumps({**record, "code": code}) + "\n")
+                bar.update(1)
+                continue
             wins += record["success"]
             f.write(json.dumps({**record, "code": code, "models": models}) + "\n")
             f.flush()
