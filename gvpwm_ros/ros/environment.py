@@ -48,10 +48,16 @@ def default_log_dir() -> Path:
     return Path(tempfile.gettempdir()) / f"gvpwm_ros-logs-{os.getuid()}"
 
 
-def ros_environment(domain_id: int | None = None, base: Mapping[str, str] | None = None) -> dict[str, str]:
+DISCOVERY_RANGES = ("LOCALHOST", "SUBNET")
+
+
+def ros_environment(domain_id: int | None = None, base: Mapping[str, str] | None = None, discovery: str = "LOCALHOST",
+                    static_peers: str = "") -> dict[str, str]:
     """An environment for a child ROS process: a copy of ``base`` (default ``os.environ``) with
 
-    - ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (``ROS_LOCALHOST_ONLY``, deprecated, removed);
+    - ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (``ROS_LOCALHOST_ONLY``, deprecated, removed), or ``SUBNET`` for a
+      graph across hosts, with ``ROS_STATIC_PEERS`` (the other hosts' addresses, ``;``-separated: unicast
+      discovery where multicast does not reach them; empty: none);
     - ``ROS_DOMAIN_ID`` set to ``domain_id``, or to a fresh ``free_domain_id()`` when None
       (never inherited: pass the parent's id explicitly to share a graph with it);
     - ``ROS_LOG_DIR`` kept when ``base`` has it, else ``default_log_dir()``.
@@ -60,9 +66,15 @@ def ros_environment(domain_id: int | None = None, base: Mapping[str, str] | None
         domain_id = free_domain_id()
     if not 0 <= domain_id <= 101:
         raise ValueError(f"ROS domain id must be in 0..101 (Fast DDS on Linux), got {domain_id}")
+    if discovery not in DISCOVERY_RANGES:
+        raise ValueError(f"discovery must be one of {', '.join(DISCOVERY_RANGES)}, got {discovery!r}")
     env = dict(os.environ if base is None else base)
     env.pop("ROS_LOCALHOST_ONLY", None)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = discovery
+    if static_peers:
+        env["ROS_STATIC_PEERS"] = static_peers
+    else:
+        env.pop("ROS_STATIC_PEERS", None)
     env["ROS_DOMAIN_ID"] = str(domain_id)
     if not env.get("ROS_LOG_DIR"):
         env["ROS_LOG_DIR"] = str(default_log_dir())

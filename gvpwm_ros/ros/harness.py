@@ -61,9 +61,9 @@ def graph_params(assets: tuple[Path, Path], horizon: int = HORIZON, **changes) -
     return params
 
 
-def start_node(name: str, params: dict, env: dict, log: Path) -> subprocess.Popen:
+def start_node(name: str, params: dict, env: dict, log: Path, prefix: tuple[str, ...] = ()) -> subprocess.Popen:
     """One node as its own process, parameters given as a ROS parameter file (as gvpwm launch does); output to
-    ``log`` (the parameter file beside it, .yaml)."""
+    ``log`` (the parameter file beside it, .yaml). ``prefix``: a command it runs under (TwoHosts.run_in)."""
     import yaml
 
     from gvpwm_ros.ros.node_params import NODES
@@ -71,8 +71,9 @@ def start_node(name: str, params: dict, env: dict, log: Path) -> subprocess.Pope
 
     params_file = log.with_suffix(".yaml")
     params_file.write_text(yaml.safe_dump({"/**": {"ros__parameters": validate(name, NODES[name], params)}}))
-    return subprocess.Popen([sys.executable, str(REPO / name / f"{name}.py"), "--ros-args", "--params-file",
-                             str(params_file)], env=env, stdout=log.open("w"), stderr=subprocess.STDOUT)
+    program = ["-m", "gvpwm_ros.ros.record"] if name == "recorder" else [str(REPO / name / f"{name}.py")]
+    return subprocess.Popen([*prefix, sys.executable, *program, "--ros-args", "--params-file", str(params_file)],
+                            env=env, stdout=log.open("w"), stderr=subprocess.STDOUT)
 
 
 def stop_node(process: subprocess.Popen, timeout: float = 10.0) -> int:
@@ -152,3 +153,61 @@ class Participant:
     def close(self) -> None:
         self.node.destroy_node()
         self.context.try_shutdown()
+
+
+class TwoHosts:
+    """Two network namespaces joined by a veth pair on a private /30, standing in for two hosts (root only).
+
+    ``with TwoHosts() as hosts``: ``hosts.address[i]`` is host i's address, ``hosts.run_in(i)`` the command prefix
+    that runs a process on it, ``hosts.environment(i, domain_id)`` its ROS environment (SUBNET discovery, the
+    other host as static peer, UDP only: processes in two namespaces still share /dev/shm, and Fast DDS's
+    shared-memory transport would carry the data past the network). Everything is removed on exit; nothing outside
+    the two namespaces is ever addressed.
+    """
+
+    def __init__(self, tag: str | None = None) -> None:
+        tag = tag or f"{os.getpid() % 100000}"
+        self.names = (f"gvpwm_a{tag}", f"gvpwm_b{tag}")
+        third = 100 + os.getpid() % 150  # one /30 of 10.213.0.0/16 per test process
+        self.address = (f"10.213.{third}.1", f"10.213.{third}.2")
+        self.links = (f"gva{tag}", f"gvb{tag}")
+
+    def _ip(self, *args: str) -> None:
+        subprocess.run(["ip", *args], check=True, capture_output=True, text=True)
+
+    def __enter__(self) -> "TwoHosts":
+        try:
+            for name in self.names:
+                self._ip("netns", "add", name)
+            self._ip("link", "add", self.links[0], "type", "veth", "peer", "name", self.links[1])
+            for name, link, address in zip(self.names, self.links, self.address):
+                self._ip("link", "set", link, "netns", name)
+                self._ip("-n", name, "addr", "add", f"{address}/30", "dev", link)
+                self._ip("-n", name, "link", "set", link, "up", "multicast", "on")
+                self._ip("-n", name, "link", "set", "lo", "up")
+        except BaseException:
+            self.__exit__(None, None, None)
+            raise
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for name in self.names:  # deleting a namespace deletes its end of the veth pair, and so the pair
+            subprocess.run(["ip", "netns", "del", name], capture_output=True)
+
+    def bytes_sent(self, host: int) -> int:
+        """Bytes host ``host`` sent over its end of the veth pair so far (what crossed the network)."""
+        import json
+
+        out = subprocess.run(["ip", "-n", self.names[host], "-s", "-j", "link", "show", "dev", self.links[host]],
+                             check=True, capture_output=True, text=True).stdout
+        return int(json.loads(out)[0]["stats64"]["tx"]["bytes"])
+
+    def run_in(self, host: int) -> tuple[str, ...]:
+        return ("ip", "netns", "exec", self.names[host])
+
+    def environment(self, host: int, domain_id: int, base: dict | None = None) -> dict[str, str]:
+        from gvpwm_ros.ros.environment import ros_environment
+
+        env = ros_environment(domain_id, base, discovery="SUBNET", static_peers=self.address[1 - host])
+        env["FASTDDS_BUILTIN_TRANSPORTS"] = "UDPv4"
+        return env

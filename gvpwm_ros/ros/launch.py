@@ -7,6 +7,8 @@ Configuration (gvpwm_ros/configs/*.yaml are the shipped ones)::
       namespace: ""            # e.g. /robot1: the whole graph moves under it (topic names are relative)
       record: ""               # a bag folder: the recorder runs too (first started, last stopped)
       stop_grace_s: 5.0        # how long a node may exit in after SIGINT; then SIGUSR1 (its stacks), SIGTERM, SIGKILL
+      discovery: LOCALHOST     # SUBNET: a graph across hosts (this host runs some of the nodes; docs/cluster.md)
+      static_peers: ""         # with SUBNET: the other hosts' addresses, ";"-separated (ROS_STATIC_PEERS)
     nodes:                     # the nodes to start, by name, each with its parameters
       sim_node: {env: pusht, horizon: 25, exit_when_done: true}
       video_node: {source: oracle}
@@ -43,7 +45,8 @@ from gvpwm_ros.ros.params import validate
 
 REPO = Path(__file__).resolve().parents[2]
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
-LAUNCH_KEYS = {"domain_id": 0, "namespace": "", "record": "", "stop_grace_s": 5.0}
+LAUNCH_KEYS = {"domain_id": 0, "namespace": "", "record": "", "stop_grace_s": 5.0, "discovery": "LOCALHOST",
+               "static_peers": ""}
 
 
 @dataclass
@@ -54,6 +57,8 @@ class LaunchConfig:
     namespace: str = ""
     record: str = ""
     stop_grace_s: float = 5.0
+    discovery: str = "LOCALHOST"
+    static_peers: str = ""
 
 
 def node_command(name: str) -> list[str]:
@@ -123,6 +128,13 @@ def parse_config(text: str, where: str = "config", overrides: list[str] = ()) ->
     config = LaunchConfig(checked, **values)
     if not 0 <= config.domain_id <= 101:
         raise ValueError(f"{where}: launch.domain_id must be in 0..101 (0: a free one), got {config.domain_id}")
+    from gvpwm_ros.ros.environment import DISCOVERY_RANGES
+
+    if config.discovery not in DISCOVERY_RANGES:
+        raise ValueError(f"{where}: launch.discovery must be one of {', '.join(DISCOVERY_RANGES)}, got "
+                         f"{config.discovery!r}")
+    if config.static_peers and config.discovery == "LOCALHOST":
+        raise ValueError(f"{where}: launch.static_peers needs launch.discovery: SUBNET")
     return config
 
 
@@ -199,7 +211,7 @@ class Launch:
         return [(name, self._argv(name, params)) for name, params in plan]
 
     def start(self) -> None:
-        env = ros_environment(self.domain_id)
+        env = ros_environment(self.domain_id, discovery=self.config.discovery, static_peers=self.config.static_peers)
         env["PYTHONUNBUFFERED"] = "1"
         argvs = self.commands()
         # All children are forked before any reader thread exists (preexec_fn is only safe without threads).
@@ -212,7 +224,8 @@ class Launch:
         for child in self.children:
             child.reader = threading.Thread(target=self._relay, args=(child,), daemon=True)
             child.reader.start()
-        self.say(f"[launch] ROS_DOMAIN_ID={self.domain_id}, LOCALHOST discovery; started "
+        peers = f" (static peers {self.config.static_peers})" if self.config.static_peers else ""
+        self.say(f"[launch] ROS_DOMAIN_ID={self.domain_id}, {self.config.discovery} discovery{peers}; started "
                  + ", ".join(f"{c.name} (pid {c.process.pid})" for c in self.children))
 
     def _wait_ready(self, child: Child, word: str, timeout_s: float = 60.0) -> None:
