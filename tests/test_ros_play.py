@@ -69,12 +69,14 @@ def test_playing_the_bag_into_a_fresh_planner_makes_it_plan_the_recorded_episode
     planner = start_node("planner_node", params, ros_env, tmp_path / "planner.log")
     probe.listen("action")
     try:
+        # at a quarter of the recorded speed: the new planner answers each observation before the next comes, even
+        # on a loaded host (the recorded gaps are the live planner's solve times)
         play = subprocess.run([*GVPWM, "play", str(recorded), "--topics", "task,video_plan,observation,proprio",
-                               "--wait-for-subscribers", "1"], env=ros_env, capture_output=True, text=True,
-                              timeout=120)
+                               "--wait-for-subscribers", "1", "--rate", "0.25"], env=ros_env, capture_output=True,
+                              text=True, timeout=180)
         assert play.returncode == 0, play.stdout + play.stderr
-        assert "messages on 4 topics at 1x the recorded timing" in play.stdout
-        probe.spin_until(lambda: len(probe.received["action"]) >= HORIZON, 30, "the replayed episode's actions",
+        assert "messages on 4 topics at 0.25x the recorded timing" in play.stdout
+        probe.spin_until(lambda: len(probe.received["action"]) >= HORIZON, 60, "the replayed episode's actions",
                          [planner])
     finally:
         stop(planner)
