@@ -23,6 +23,7 @@ def fresh_expert_frames(env: str, episodes: int = 4, steps: int = 150) -> list[d
 
 SHIPPED_WORLD_MODELS = ["pusht_wm", "wall_wm"]
 SHIPPED_IDMS = ["pusht_idm", "wall_idm"]
+SHIPPED_GENERATORS = ["pusht_videogen"]
 
 
 def test_package_data_ships_exactly_the_shipped_models():
@@ -31,7 +32,8 @@ def test_package_data_ships_exactly_the_shipped_models():
     pyproject = tomllib.loads((CKPT.parent.parent / "pyproject.toml").read_text())
     data = pyproject["tool"]["setuptools"]["package-data"]["gvpwm_ros"]
     listed = {entry.removeprefix("checkpoints/") for entry in data if entry.startswith("checkpoints/")}
-    expected = {f"{n}{ext}" for n in SHIPPED_WORLD_MODELS + SHIPPED_IDMS for ext in (".pt", ".json")}
+    expected = {f"{n}{ext}" for n in SHIPPED_WORLD_MODELS + SHIPPED_IDMS + SHIPPED_GENERATORS
+                for ext in (".pt", ".json")}
     expected |= {f"{n.replace('_wm', '_probe')}.pt" for n in SHIPPED_WORLD_MODELS}
     assert listed == expected
     assert all((CKPT / name).is_file() for name in listed)
@@ -101,3 +103,34 @@ def test_shipped_inverse_dynamics_model_matches_its_manifest(name):
     mse, zero = float(np.concatenate(errors).mean()), float(np.concatenate(baseline).mean())
     assert mse <= 1.5 * manifest["training"]["val_loss"] + 0.05, (mse, manifest["training"]["val_loss"])
     assert mse <= 0.5 * zero, (mse, zero)
+
+
+@pytest.mark.parametrize("name", SHIPPED_GENERATORS)
+def test_shipped_video_generator_matches_its_manifest_and_draws_the_scene(name):
+    """Each shipped generator: its manifest's file, size and training (D_demo: 100 expert episodes of the train
+    split), and on three validation tasks plans that keep o_0 and o_g exactly and whose in-between frames show the
+    scene, not noise (within 25 grey levels of the nearer end on average; a sampler or model that left the noise in,
+    as the v-prediction model did, is near 100)."""
+    from gvpwm_ros.data.tasks import load_taskset
+    from gvpwm_ros.video.generator.checkpoint import load_generator
+    from gvpwm_ros.video.quality import assess
+    from gvpwm_ros.video.sources import make_video_plan
+
+    torch.set_num_threads(1)
+    env = name.split("_")[0]
+    manifest = json.loads((CKPT / f"{name}.json").read_text())
+    path = CKPT / manifest["checkpoint"]
+    assert manifest["checkpoint"] == f"{name}.pt" and path.stat().st_size <= 20 * 1024 * 1024
+    assert hashlib.sha256(path.read_bytes()).hexdigest() == manifest["sha256"]
+    assert manifest["training"]["finished"] and manifest["data"]["train"]["collect"]["split"] == "train"
+    assert manifest["data"]["train"]["expert_episodes"] == 100
+    assert load_generator(path).cfg.env == env
+    for task in load_taskset(env, 25, verify=0, split="val")[0][:3]:
+        frames = make_video_plan(task, "generated", 64, task.frameskip, seed=0).frames
+        start, goal = task.make_env(64).observe()["pixels"], task.goal_image(64)
+        quality = assess(frames, start, goal, env)
+        assert quality.start_error == 0.0 and quality.goal_error == 0.0
+        middle = frames[1:-1].astype(np.int16)
+        nearer = np.minimum(np.abs(middle - start.astype(np.int16)).mean((1, 2, 3)),
+                            np.abs(middle - goal.astype(np.int16)).mean((1, 2, 3)))
+        assert nearer.mean() < 25, (task.task_id, nearer.round(1))

@@ -6,7 +6,7 @@ import math
 from dataclasses import asdict, dataclass
 
 ENVS = ("pusht", "wall")
-PREDICTION_TYPES = ("v_prediction", "epsilon")
+PREDICTION_TYPES = ("sample", "v_prediction", "epsilon")
 
 
 @dataclass
@@ -30,8 +30,12 @@ class VideoGenConfig:
     """Self-attention in each level's blocks (the lowest, 8 x 8 at 64 px, by default)."""
     layers_per_block: int = 1
     """ResNet layers per UNet block."""
-    prediction_type: str = "v_prediction"
-    """What the UNet predicts: v_prediction (the velocity, stable at high noise) or epsilon (the noise)."""
+    prediction_type: str = "sample"
+    """What the UNet predicts: sample (the clean in-between frames, the default), v_prediction (the velocity) or
+    epsilon (the noise). v and epsilon ask the UNet to output the per-pixel noise of all 3 (F - 2) = 72 stacked
+    channels through a first level of 32: trained so for 2,000 steps on Push-T, it could not (its v error stayed
+    near 0.9 at low noise levels) and its samples kept the noise. The clean frames are smooth and mostly the
+    scene of o_0 and o_g, which that width carries."""
     train_timesteps: int = 1000
     """Steps of the training noise schedule (DDPM)."""
     beta_schedule: str = "squaredcos_cap_v2"

@@ -1,7 +1,7 @@
 """`gvpwm video train`: the first-last-frame generator on D_demo (the expert episodes of a collected dataset).
 
 Each step draws a batch of clips (clips.Clips: a horizon, a start, F frames from o_0 to o_g), noises the in-between
-frames at uniform DDPM timesteps and regresses the UNet's output on the schedule's target (v or epsilon), AdamW with
+frames at uniform DDPM timesteps and regresses the UNet's output on the schedule's target (the clean frames by default; v or epsilon), AdamW with
 a cosine learning rate after a linear warm-up (diffusers.optimization), and keeps an EMA of the weights
 (diffusers.training_utils.EMAModel, with its warm-up so that short runs have a usable average). What ships is the
 EMA. The validation loss is the EMA's on fixed held-out clips with fixed noise and timesteps (comparable across
@@ -113,7 +113,8 @@ def diffusion_loss(model: FirstLastFrameUNet, scheduler, clips: torch.Tensor, sp
     if timesteps is None:
         timesteps = torch.randint(0, scheduler.config.num_train_timesteps, (len(x0),), generator=generator)
     noisy = scheduler.add_noise(x0, noise, timesteps)
-    target = noise if scheduler.config.prediction_type == "epsilon" else scheduler.get_velocity(x0, noise, timesteps)
+    kind = scheduler.config.prediction_type
+    target = (x0 if kind == "sample" else noise if kind == "epsilon" else scheduler.get_velocity(x0, noise, timesteps))
     return F.mse_loss(model(noisy, timesteps, start, goal, span.float()), target)
 
 
