@@ -39,12 +39,19 @@ def main() -> None:
     p.add_argument("--name", default="", help="file stem (default <env>_idm, the default checkpoint)")
     p.add_argument("--val", type=Path, default=None, help="the validation dataset folder")
     p.add_argument("--command", action="append", default=[], help="a command that made it (repeat, in order)")
+    p.add_argument("--half", action="store_true", help="store the weights in float16 (half the file; loaded as "
+                   "float32: the shipped IDMs are stored so)")
     args = p.parse_args()
 
     if args.checkpoint.stat().st_size > MAX_BYTES:
         raise SystemExit(f"{args.checkpoint} is over the 20 MB limit for shipped checkpoints")
     out = ROOT / "gvpwm_ros" / "checkpoints" / f"{args.name or args.env + '_idm'}.pt"
-    shutil.copyfile(args.checkpoint, out)
+    if args.half:
+        from gvpwm_ros.planning.inverse_dynamics import idm_train_info, load_idm, save_idm
+
+        save_idm(load_idm(args.checkpoint), out, train=idm_train_info(args.checkpoint), half=True)
+    else:
+        shutil.copyfile(args.checkpoint, out)
     blob = torch.load(out, weights_only=True)
     train = dict(blob.get("train", {}))
     if train.get("val_loss") is None:
@@ -54,6 +61,7 @@ def main() -> None:
         "sha256": hashlib.sha256(out.read_bytes()).hexdigest(),
         "size_bytes": out.stat().st_size,
         "config": blob["config"],
+        "storage": blob.get("storage", "float32"),
         "commands": args.command,
         "data": {**{"train" if i == 0 else f"train_{i}": _dataset(f) for i, f in enumerate(args.data)},
                  **({"val": _dataset(args.val)} if args.val else {})},

@@ -61,6 +61,22 @@ def test_checkpoint_round_trip(trained, pusht_dir):
     assert torch.allclose(loaded.denormalize_actions(loaded.normalize_actions(raw)), raw, atol=1e-5)
 
 
+def test_float16_storage_halves_the_file_and_loads_as_float32(trained, pusht_dir, tmp_path):
+    model, _, ckpt = trained
+    half = save_idm(model, tmp_path / "half.pt", train={"step": 80}, half=True)
+    assert half.stat().st_size < 0.6 * ckpt.stat().st_size
+    loaded = load_idm(half)
+    assert all(v.dtype == torch.float32 for v in loaded.state_dict().values())
+    assert torch.equal(loaded.action_mean, model.action_mean)  # the normalisation stays float32 exactly
+    data = load_dataset(pusht_dir)
+    w = data.windows(data.window_starts(2, 5)[:8], num_frames=2, frameskip=5)
+    obs, nxt = torch.from_numpy(w["obs"][:, 0]), torch.from_numpy(w["obs"][:, 1])
+    with torch.no_grad():
+        full, rounded = model(obs, nxt), loaded(obs, nxt)
+    assert not torch.equal(full, rounded) and torch.allclose(full, rounded, atol=2e-2)
+    assert torch.load(half, weights_only=True)["storage"] == "float16"
+
+
 def test_missing_and_corrupt_checkpoints_name_the_file(tmp_path, pusht_dir):
     with pytest.raises(FileNotFoundError, match="absent.pt"):
         load_idm(tmp_path / "absent.pt")

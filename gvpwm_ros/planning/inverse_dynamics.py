@@ -162,12 +162,19 @@ def build_model(cfg: IDMConfig, stats: dict) -> InverseDynamicsModel:
                                 stats["proprio_mean"][:p] if p else None, stats["proprio_std"][:p] if p else None)
 
 
-def save_idm(model: InverseDynamicsModel, path: str | Path, train: dict | None = None) -> Path:
-    """Write a checkpoint atomically (a crash mid-write leaves the previous one)."""
+NORMALISATION = ("action_mean", "action_std", "proprio_mean", "proprio_std")
+
+
+def save_idm(model: InverseDynamicsModel, path: str | Path, train: dict | None = None, half: bool = False) -> Path:
+    """Write a checkpoint atomically (a crash mid-write leaves the previous one). `half`: store the weights in
+    float16 (half the file; load_idm reads them back into the float32 model), the normalisation in float32."""
     config = asdict(model.cfg)
     config["channels"] = list(config["channels"])
-    blob = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, "config": config,
-            "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()}, "train": dict(train or {})}
+    state = {k: v.detach().cpu() for k, v in model.state_dict().items()}
+    if half:
+        state = {k: v.half() if v.is_floating_point() and k not in NORMALISATION else v for k, v in state.items()}
+    blob = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, "config": config, "state_dict": state,
+            "train": dict(train or {}), "storage": "float16" if half else "float32"}
     return write_blob(blob, path)
 
 
@@ -181,10 +188,15 @@ def load_idm(path: str | Path, map_location: str | torch.device = "cpu") -> Inve
         sd = blob["state_dict"]
         model = InverseDynamicsModel(cfg, sd["action_mean"].numpy(), sd["action_std"].numpy(),
                                      sd["proprio_mean"].numpy(), sd["proprio_std"].numpy())
-        model.load_state_dict(sd)
+        model.load_state_dict(sd)  # float16 storage is copied into the float32 parameters
     except (KeyError, TypeError, RuntimeError, ValueError) as exc:
         raise ValueError(f"{path}: checkpoint does not match the inverse-dynamics model ({exc})") from exc
     return model.to(map_location).eval()
+
+
+def idm_train_info(path: str | Path) -> dict:
+    """The training record a checkpoint carries (its `train` dict), e.g. to re-save it in float16."""
+    return dict(read_blob(path, CHECKPOINT_FORMAT, CHECKPOINT_VERSION, "inverse-dynamics").get("train", {}))
 
 
 def _batch(data: Dataset, starts: np.ndarray, frameskip: int, device: torch.device) -> tuple[torch.Tensor, ...]:
