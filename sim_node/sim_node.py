@@ -30,6 +30,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Image
 from std_msgs.msg import Empty
 
+from gvpwm_ros.envs.pusht_looks import get_look
 from gvpwm_ros.ros import convert, diagnostics, node, qos
 from gvpwm_ros.ros.node_params import SIM_NODE
 from gvpwm_ros.ros.params import declare
@@ -48,6 +49,9 @@ class SimNode(Node):
         if self.p.mode not in MODES or self.p.env not in convert.ENVS:
             raise ValueError(f"mode must be one of {MODES} and env one of {convert.ENVS}, got {self.p.mode!r}, "
                              f"{self.p.env!r}")
+        get_look(self.p.look)
+        if self.p.look != "default" and self.p.env != "pusht":
+            raise ValueError(f"look {self.p.look!r} is a Push-T camera look; env {self.p.env} has only 'default'")
         self.set_size = None  # tasks in the task set (None: tasks from seeds)
         if self.p.seed < 0:  # a missing set or a task_index outside it is a configuration error, told at start
             self.set_size = taskset_size(self.p.env, self.p.horizon, self.p.taskset_dir, self.p.split)
@@ -132,6 +136,7 @@ class SimNode(Node):
             self.get_logger().info(f"task set {p.env}_T{p.horizon} done ({self.set_size} tasks): starting again at "
                                    f"task 0 (episode {self.episodes_done + 1})")
         self.held_before += self.episode.held if self.episode is not None else 0
+        task = task.seen_through(p.look)
         self.episode = Episode(task, p.resolution)
         self.tick_ns = 10**9 // int(self.episode.env.metadata["render_fps"])
         self.base_ns = self.sim_ns + self.tick_ns  # a reset takes one env step of simulated time

@@ -113,3 +113,85 @@ def test_missing_checkpoint_is_a_clear_error(setup, tmp_path):
                             val=str(setup / "val"), out=str(tmp_path / "run"), max_steps=1)
     with pytest.raises(FileNotFoundError, match="none.pt"):
         distill(cfg)
+
+
+def test_windows_in_a_look_are_the_stored_states_redrawn(setup):
+    from gvpwm_ros.envs.pusht import render_pusht
+    from gvpwm_ros.envs.pusht_looks import LOOKS
+
+    windows = FrameWindows([str(setup / "train")], episodes=2)
+    look = LOOKS["studio"]  # no goal region: the frame is the state's alone
+    x, centres = windows.sample(np.random.default_rng(0), 8, 12, 0.0, k=1, look=look)
+    for frame, c in zip(x, centres):
+        drawn = render_pusht(windows.states[c], 32, look=look).astype(int)
+        assert np.abs(frame.astype(int) - drawn).mean() < 4  # the same scene (camera noise aside)
+        assert np.abs(frame.astype(int) - windows.obs[c]).mean() > 20  # not the stored own-look frame
+    x, _ = windows.sample(np.random.default_rng(1), 100, 12, 0.0, look_fraction=0.0)
+    assert x.shape == (100, 32, 32, 3)
+
+
+def test_distill_with_looks_brings_another_cameras_latents_to_the_own_looks(setup):
+    cfg = BlurDistillConfig(checkpoint=str(setup / "teacher.pt"), data=[str(setup / "train")],
+                            val=str(setup / "train"), out=str(setup / "run_looks"), minutes=5.0, max_steps=150,
+                            lr=3e-4, batch=16, val_windows=100, eval_every=50, look_fraction=1.0)
+    _, meta = load_checkpoint(distill(cfg))
+    info = meta["blur_distill"]
+    assert "looks" in meta["note"] and info["config"]["look_fraction"] == 1.0
+    before, after = info["val_before"]["look_studio"], info["val_after"]["look_studio"]
+    assert before["student"] == pytest.approx(before["teacher"])
+    assert after["student"] < 0.8 * after["teacher"]
+
+
+def test_looks_are_push_t_only(tmp_path):
+    cfg = WorldModelConfig(env="wall", resolution=32, keypoints=4, encoder_channels=16, hidden=32, layers=1,
+                           action_stats={"action_mean": [0.0, 0.0], "action_std": [1.0, 1.0]})
+    save_checkpoint(WorldModel(cfg), tmp_path / "wall.pt", {"note": "wall"})
+    collect(CollectConfig(env="wall", split="train", episodes=1, steps=20, workers=1, resolution=32),
+            tmp_path / "data", progress=False)
+    with pytest.raises(ValueError, match="look_fraction applies to Push-T models"):
+        distill(BlurDistillConfig(checkpoint=str(tmp_path / "wall.pt"), data=[str(tmp_path / "data")],
+                                  val=str(tmp_path / "data"), out=str(tmp_path / "run"), max_steps=1,
+                                  look_fraction=0.5))
+
+
+def test_an_untrained_adapter_is_the_identity_and_round_trips(setup, tmp_path):
+    import dataclasses
+
+    from gvpwm_ros.world_model.keypoints import KeypointEncoder
+
+    teacher, _ = load_checkpoint(setup / "teacher.pt")
+    cfg = dataclasses.replace(teacher.cfg, appearance_adapter=8)
+    encoder = KeypointEncoder(cfg)
+    encoder.load_state_dict(teacher.encoder.state_dict(), strict=False)
+    frames = torch.from_numpy(FrameWindows([str(setup / "train")], episodes=2).obs[:6])
+    with torch.no_grad():
+        assert torch.equal(encoder.adapter(frames.permute(0, 3, 1, 2).float() / 255), frames.permute(0, 3, 1, 2) / 255)
+        assert torch.allclose(encoder(frames.permute(0, 3, 1, 2).float() / 255), teacher.encoder(
+            frames.permute(0, 3, 1, 2).float() / 255))
+    teacher.cfg, teacher.encoder = cfg, encoder
+    save_checkpoint(teacher, tmp_path / "adapted.pt", {"note": "adapted"})
+    loaded, _ = load_checkpoint(tmp_path / "adapted.pt")
+    assert loaded.cfg.appearance_adapter == 8 and loaded.encoder.adapter is not None
+    with torch.no_grad():
+        assert torch.equal(loaded.encode_visual(frames), teacher.encode_visual(frames))
+
+
+def test_an_adapter_learns_to_redraw_another_look_and_leaves_the_encoder(setup):
+    from gvpwm_ros.envs.pusht_looks import LOOKS
+
+    cfg = BlurDistillConfig(checkpoint=str(setup / "teacher.pt"), data=[str(setup / "train")],
+                            val=str(setup / "train"), out=str(setup / "run_adapter"), minutes=5.0, max_steps=100,
+                            lr=2e-3, batch=16, val_windows=50, eval_every=100, look_fraction=1.0, adapter=8)
+    student, meta = load_checkpoint(distill(cfg))
+    teacher, _ = load_checkpoint(setup / "teacher.pt")
+    assert "appearance adapter" in meta["note"] and student.cfg.appearance_adapter == 8
+    assert "look_studio" in meta["blur_distill"]["val_after"]
+    windows = FrameWindows([str(setup / "train")], episodes=2)
+    x, _, own = windows.sample(np.random.default_rng(9), 32, 12, 0.0, k=1, look=LOOKS["studio"], with_own=True)
+    x, own = (torch.from_numpy(a).permute(0, 3, 1, 2).float() / 255 for a in (x, own))
+    with torch.no_grad():
+        redrawn = student.encoder.adapter(x)
+    assert (redrawn - own).pow(2).mean() < 0.5 * (x - own).pow(2).mean()  # towards the own look's frame
+    trunk = {k: v for k, v in student.encoder.state_dict().items() if not k.startswith("adapter.")}
+    for k, v in teacher.encoder.state_dict().items():
+        assert torch.equal(trunk[k], v)  # only the adapter learned

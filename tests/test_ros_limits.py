@@ -361,3 +361,35 @@ def test_sim_node_wraps_around_the_task_set_and_survives_reset_spam(context, two
     with pytest.raises(ValueError, match="task index 2 is outside the task set"):
         module.SimNode(context=context, parameter_overrides=_params(horizon=3, taskset_dir=str(two_tasks),
                                                                     task_index=2))
+
+
+def test_sim_node_and_video_node_draw_in_another_cameras_look(context, two_tasks):
+    from gvpwm_ros.data.tasks import load_taskset
+    from gvpwm_ros.envs import make
+
+    sim = _node_module("sim_node")
+    node = sim.SimNode(context=context, parameter_overrides=_params(
+        horizon=3, taskset_dir=str(two_tasks), auto_reset=False, wait_for_subscribers=0, look="night"))
+    node.image_pub = images = Sent()
+    try:
+        node.start_episode()
+        task = load_taskset("pusht", 3, two_tasks, verify=0)[0][0]
+        env = make("pusht", look="night")
+        env.reset(state=task.start_state, goal=task.goal_state)
+        first = convert.msg_to_image(images.messages[0], expected_size=64)
+        assert node.episode.task.look == "night" and np.array_equal(first, env.observe()["pixels"])
+    finally:
+        node.destroy_node()
+    with pytest.raises(ValueError, match="unknown look 'sepia'"):
+        sim.SimNode(context=context, parameter_overrides=_params(horizon=3, taskset_dir=str(two_tasks), look="sepia"))
+    with pytest.raises(ValueError, match="a Push-T camera look"):
+        sim.SimNode(context=context, parameter_overrides=_params(env="wall", look="lab"))
+    video = _node_module("video_node")
+    node = video.VideoNode(context=context, parameter_overrides=_params(taskset_dir=str(two_tasks), look="night"))
+    try:
+        frames, _, _ = node.make_plan(convert.msg_to_task(_task(task.task_id), expected_size=64))
+        assert np.array_equal(frames[0], env.observe()["pixels"])
+    finally:
+        node.destroy_node()
+    with pytest.raises(ValueError, match="applies to the sources"):
+        video.VideoNode(context=context, parameter_overrides=_params(source="teleport", look="lab"))

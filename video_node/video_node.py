@@ -28,7 +28,9 @@ from gvpwm_ros.ros.limits import clip_text
 from gvpwm_ros.ros.node_params import VIDEO_NODE
 from gvpwm_ros.ros.params import declare
 from gvpwm_ros.ros.tasks import find_task
+from gvpwm_ros.envs.pusht_looks import get_look
 from gvpwm_ros.video import SOURCES, load_video_plan, make_video_plan
+from gvpwm_ros.video.sources import LOOK_SOURCES
 from gvpwm_ros.video.generator.files import INDEX, noise_seed, plan_file
 
 
@@ -42,6 +44,10 @@ class VideoNode(Node):
                              f"video_file); got source {self.p.source!r}, video_file {self.p.video_file!r}")
         if self.p.generator and self.p.source != "generated":
             raise ValueError(f"generator is a parameter of source generated, not {self.p.source!r}")
+        get_look(self.p.look)
+        if self.p.look != "default" and self.p.source not in LOOK_SOURCES:
+            raise ValueError(f"look {self.p.look!r} applies to the sources {', '.join(LOOK_SOURCES)}, not "
+                             f"{self.p.source!r}")
         self.rejections, self.episode = node.Rejections(self.get_logger()), None
         self.plan_pub = self.create_publisher(VideoPlan, "video_plan", qos.LATCHED)
         self.create_subscription(Task, "task", self.on_task, qos.LATCHED)
@@ -82,7 +88,7 @@ class VideoNode(Node):
             return plan.frames, task.frameskip, plan.source  # aligned: a generated video's stride is fractional
         if p.source == "generated":
             return self.generate(task), task.frameskip, "generated"
-        library_task = find_task(task.task_id, task.env, task.horizon, p.taskset_dir, p.split)
+        library_task = find_task(task.task_id, task.env, task.horizon, p.taskset_dir, p.split).seen_through(p.look)
         severity = None if p.severity < 0 else p.severity
         plan = make_video_plan(library_task, p.source, p.resolution, task.frameskip, severity, p.seed)
         if float(plan.frame_stride).is_integer():
@@ -96,7 +102,7 @@ class VideoNode(Node):
 
         if task.start_state is None or len(task.start_state) == 0:
             raise ValueError("source generated needs the Task's start_state (its start image is rendered from it)")
-        start = render_state(task.env, task.start_state, self.p.resolution, task.layout)
+        start = render_state(task.env, task.start_state, self.p.resolution, task.layout, self.p.look)
         frames = generate_frames(start, task.goal_image, task.horizon, task.frameskip, task.env, self.p.generator,
                                  noise_seed(self.p.seed))
         return align_to_steps(frames, task.horizon, task.frameskip, task.frameskip)

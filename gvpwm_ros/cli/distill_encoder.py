@@ -1,10 +1,11 @@
-"""`gvpwm distill-encoder`: make a world model's encoder robust to motion blur (world_model/blur_robust.py)."""
+"""`gvpwm distill-encoder`: make a world model's encoder robust to motion blur and camera looks (world_model/blur_robust.py)."""
 
 from __future__ import annotations
 
 import argparse
 
-HELP = "fine-tune a world model's encoder so motion-blurred video frames encode as their sharp frames do"
+HELP = ("fine-tune a world model's encoder so motion-blurred video frames (and, with --look-fraction, frames in "
+        "other cameras' looks) encode as their sharp own-look frames do")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -19,6 +20,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-window", type=int, default=12, help="largest blur window drawn, env steps (default 12)")
     parser.add_argument("--sharp-fraction", type=float, default=0.25,
                         help="share of sharp frames in each batch (default 0.25)")
+    parser.add_argument("--look-fraction", type=float, default=0.0,
+                        help="share of each batch drawn in random camera looks (Push-T): appearance robustness for "
+                             "other cameras (default 0: blur only)")
+    parser.add_argument("--adapter", type=int, default=0,
+                        help="train an appearance adapter of this width in front of the frozen encoder instead of "
+                             "fine-tuning it (world_model/appearance.py; default 0: fine-tune the encoder)")
     parser.add_argument("--episodes", type=int, default=200, help="training episodes loaded (default 200)")
     parser.add_argument("--lr", type=float, default=3e-4, help="peak learning rate (default 3e-4)")
     parser.add_argument("--seed", type=int, default=0)
@@ -30,7 +37,8 @@ def main(args: argparse.Namespace) -> int:
 
     cfg = BlurDistillConfig(checkpoint=args.checkpoint, data=args.data, val=args.val, out=args.out,
                             minutes=args.minutes, max_steps=args.max_steps, max_window=args.max_window,
-                            sharp_fraction=args.sharp_fraction,
+                            sharp_fraction=args.sharp_fraction, look_fraction=args.look_fraction,
+                            adapter=args.adapter,
                             episodes=args.episodes, lr=args.lr, seed=args.seed, threads=args.threads)
     ckpt = distill(cfg)
     print(f"checkpoint: {ckpt}")

@@ -39,6 +39,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     r.add_argument("--plans", default=None,
                    help="for --source generated: a folder from `gvpwm video generate` with the same seed and "
                         "generator, read instead of generating")
+    r.add_argument("--look", default="default",
+                   help="Push-T camera look of observations, goal and plan (default, studio, lab, night; "
+                        "gvpwm_ros/envs/pusht_looks.py): the same tasks through another camera")
     r.add_argument("--tag", default="", help="suffix naming a variant (kept out of the main tables)")
     r.add_argument("--workers", type=int, default=2, help="parallel episodes: processes, or Ray actors")
     r.add_argument("--backend", choices=("local", "ray"), default="local",
@@ -142,7 +145,8 @@ def main(args: argparse.Namespace) -> int:
     spec = EvalSpec(env=args.env, horizon=args.horizon, method=args.method, source=args.source,
                     severity=args.severity, ablation=args.ablation, n=args.n, world_model=args.world_model,
                     idm=args.idm, overrides=parse_overrides(args.set), tag=args.tag, preset=args.preset,
-                    split=args.split, video_seed=args.video_seed, generator=args.generator, plans=args.plans)
+                    split=args.split, video_seed=args.video_seed, generator=args.generator, plans=args.plans,
+                    look=args.look)
     ray_options = None
     if args.backend == "ray":
         from gvpwm_ros.eval.ray_backend import RayOptions

@@ -8,6 +8,7 @@ images are rendered on demand at any resolution, and loading checks that the rep
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,10 +43,19 @@ class Task:
     goal_state: np.ndarray
     actions: np.ndarray  # (T * frameskip, 2) float32: the expert's raw actions, replayed to make the goal
     layout: np.ndarray = field(default_factory=lambda: np.zeros(0))  # Wall: wall_x, door_y
+    look: str = "default"
+    """The camera look its images are drawn in (Push-T: envs/pusht_looks.py LOOKS): start, goal and replay alike.
+    Not part of the task set: `seen_through` gives the same task through another camera."""
+
+    def seen_through(self, look: str) -> "Task":
+        """The same task with its images drawn in `look` (Push-T only; "default" is the project's renderer)."""
+        if look != "default" and self.env != "pusht":
+            raise ValueError(f"camera looks are Push-T's; a {self.env} task has only the look 'default'")
+        return dataclasses.replace(self, look=look)
 
     def make_env(self, resolution: int = 64):
-        """A simulator reset to this task's start, layout and goal."""
-        env = make(self.env, resolution=resolution)
+        """A simulator reset to this task's start, layout and goal, drawing in the task's look."""
+        env = make(self.env, resolution=resolution, **({"look": self.look} if self.look != "default" else {}))
         kwargs = {"layout": self.layout} if self.env == "wall" else {}
         env.reset(seed=self.seed, state=self.start_state, goal=self.goal_state, **kwargs)
         return env

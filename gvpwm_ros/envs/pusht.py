@@ -11,6 +11,7 @@ import numpy as np
 import pymunk
 
 from gvpwm_ros.envs import pusht_geometry as geo
+from gvpwm_ros.envs.pusht_looks import Look, camera, get_look
 from gvpwm_ros.envs.validation import check_action
 
 ARENA = 512.0
@@ -25,6 +26,7 @@ BLOCK_COLOR = (119, 136, 153)  # LightSlateGray
 AGENT_COLOR = (65, 105, 225)  # RoyalBlue
 WALL_COLOR = (211, 211, 211)  # LightGray
 GOAL_COLOR = (144, 238, 144)  # LightGreen, drawn only on request (figures)
+DEFAULT_LOOK = Look(BACKGROUND, WALL_COLOR, BLOCK_COLOR, AGENT_COLOR)
 
 
 @dataclass
@@ -47,12 +49,16 @@ class PushTConfig:
     """The PD target is clipped to [margin, 512 - margin]^2 so the kinematic agent stays in the arena."""
     reward: bool = True
     """Compute the coverage reward at every step (about 0.3 ms); data collection turns it off."""
+    look: str = "default"
+    """How the camera draws the scene (envs/pusht_looks.py LOOKS): "default" is the renderer the world models were
+    trained on; "studio", "lab" and "night" are other cameras' looks, for testing appearance robustness."""
 
     def __post_init__(self) -> None:
         if not 8 <= self.resolution <= 1024:
             raise ValueError(f"resolution must be in [8, 1024] pixels, got {self.resolution}")
         if self.sim_hz % self.control_hz:
             raise ValueError(f"sim_hz ({self.sim_hz}) must be a multiple of control_hz ({self.control_hz})")
+        get_look(self.look)  # a clear error for an unknown name
 
 
 class PushTEnv(gym.Env):
@@ -242,33 +248,50 @@ class PushTEnv(gym.Env):
 
     def render_at(self, resolution: int, draw_goal: bool = False) -> np.ndarray:
         """RGB uint8 (resolution, resolution, 3) image of the arena (y down), drawn with sub-pixel anti-aliasing."""
-        return render_pusht(self.get_state(), resolution, self.goal_state[2:5] if draw_goal else None)
+        return render_pusht(self.get_state(), resolution, self.goal_state[2:5] if draw_goal else None,
+                            look=get_look(self.config.look), goal_region=self.goal_state[2:5])
 
 
 SHIFT = 4  # cv2 fixed-point bits: 1/16-pixel vertex precision
 
 
-def render_pusht(state: np.ndarray, resolution: int, goal_pose: np.ndarray | None = None) -> np.ndarray:
-    """Render a Push-T state without a simulator (also used for synthetic video plans)."""
-    img = np.full((resolution, resolution, 3), BACKGROUND, dtype=np.uint8)
+def render_pusht(state: np.ndarray, resolution: int, goal_pose: np.ndarray | None = None,
+                 look: Look | None = None, goal_region: np.ndarray | None = None) -> np.ndarray:
+    """Render a Push-T state without a simulator (also used for synthetic video plans). `goal_pose`: a thin goal
+    outline for figures; `look`: another camera's look (envs/pusht_looks.py; None: the project's own renderer),
+    whose goal region, if it has one, is drawn at `goal_region` (a block pose)."""
+    look = look or DEFAULT_LOOK
+    img = np.full((resolution, resolution, 3), look.background, dtype=np.uint8)
     k = resolution / ARENA * (1 << SHIFT)
 
     def pts(world: np.ndarray) -> np.ndarray:
         return np.round(world * k).astype(np.int32).reshape(-1, 1, 2)
 
-    wall = max(1, int(round(2 * WALL_RADIUS * resolution / ARENA)))
+    wall = max(1, int(round(2 * WALL_RADIUS * look.wall_width * resolution / ARENA)))
     lo, hi = 5.0, 506.0
-    cv2.rectangle(img, tuple(pts(np.array([lo, lo]))[0, 0]), tuple(pts(np.array([hi, hi]))[0, 0]), WALL_COLOR,
+    cv2.rectangle(img, tuple(pts(np.array([lo, lo]))[0, 0]), tuple(pts(np.array([hi, hi]))[0, 0]), look.wall,
                   wall, cv2.LINE_AA, SHIFT)
+    if look.goal is not None and goal_region is not None:
+        region = np.asarray(goal_region, dtype=np.float64)
+        if look.goal_filled:
+            cv2.fillPoly(img, [pts(geo.to_world(geo.BAR, region)), pts(geo.to_world(geo.STEM, region))], look.goal,
+                         cv2.LINE_AA, SHIFT)
+        else:
+            cv2.polylines(img, [pts(geo.to_world(geo.OUTLINE, region))], True, look.goal,
+                          max(1, resolution // 64), cv2.LINE_AA, SHIFT)
     if goal_pose is not None:
         cv2.polylines(img, [pts(geo.to_world(geo.OUTLINE, goal_pose))], True, GOAL_COLOR,
                       max(1, resolution // 128), cv2.LINE_AA, SHIFT)
     pose = np.asarray(state[2:5], dtype=np.float64)
-    cv2.fillPoly(img, [pts(geo.to_world(geo.BAR, pose)), pts(geo.to_world(geo.STEM, pose))], BLOCK_COLOR,
+    cv2.fillPoly(img, [pts(geo.to_world(geo.BAR, pose)), pts(geo.to_world(geo.STEM, pose))], look.block,
                  cv2.LINE_AA, SHIFT)
-    centre = pts(np.asarray(state[:2], dtype=np.float64))[0, 0]
-    cv2.circle(img, tuple(int(c) for c in centre), int(round(AGENT_RADIUS * k)), AGENT_COLOR, -1, cv2.LINE_AA, SHIFT)
-    return img
+    centre = tuple(int(c) for c in pts(np.asarray(state[:2], dtype=np.float64))[0, 0])
+    radius = int(round(AGENT_RADIUS * k))
+    if look.agent_outline is not None and look.outline_width > 0:
+        cv2.circle(img, centre, radius, look.agent_outline, -1, cv2.LINE_AA, SHIFT)
+        radius = max(1, int(round((AGENT_RADIUS - look.outline_width) * k)))
+    cv2.circle(img, centre, radius, look.agent, -1, cv2.LINE_AA, SHIFT)
+    return camera(img, look, np.asarray(state, dtype=np.float64).tobytes())  # a no-op without blur and noise
 
 
 def _distance_to_polygon(p: np.ndarray, poly: np.ndarray) -> float:

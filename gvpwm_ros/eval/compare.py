@@ -56,7 +56,7 @@ class Run:
         s = self.spec
         overrides = {k: v for k, v in s.get("overrides", {}).items() if with_seed or k != "seed"}
         return (s["env"], s["horizon"], s["method"], s["source"], s.get("severity"), s.get("ablation"),
-                s.get("preset"), json.dumps(overrides, sort_keys=True), s.get("video_seed", 0))
+                s.get("preset"), json.dumps(overrides, sort_keys=True), s.get("video_seed", 0), s.get("look", "default"))
 
 
 def load_runs(split_dir: Path) -> list[Run]:
@@ -127,7 +127,8 @@ def _pair_row(kind: str, a: Run, b: Run) -> dict:
 def _baseline_of(a: Run, b: Run) -> bool:
     """Whether baseline run b is what GVP-WM run a is compared with: its env and horizon, and UniPi on the same
     video source and severity, MPC-CEM and MPC-GD (which see no video) against GVP-WM's oracle run."""
-    same = (a.spec["env"], a.spec["horizon"]) == (b.spec["env"], b.spec["horizon"])
+    same = ((a.spec["env"], a.spec["horizon"], a.spec.get("look", "default"))
+            == (b.spec["env"], b.spec["horizon"], b.spec.get("look", "default")))
     if b.spec["method"] == "unipi":
         same &= ((a.spec["source"], a.spec.get("severity"), a.spec.get("video_seed", 0))
                  == (b.spec["source"], b.spec.get("severity"), b.spec.get("video_seed", 0)))

@@ -35,10 +35,11 @@ def summarise(runs: list[compare.Run]) -> list[dict]:
     for run in sorted(runs, key=lambda r: r.name):
         for r in run.records:
             key = (r["env"], r["horizon"], r["method"], r["source"], r.get("severity"), r.get("tag", ""),
-                   _preset(r))
+                   _preset(r), r.get("look", "default"))
             groups[key].append(r)
     rows = []
-    for (env, horizon, method, source, severity, tag, preset), rs in sorted(groups.items(), key=lambda kv: str(kv[0])):
+    for (env, horizon, method, source, severity, tag, preset, look), rs in sorted(groups.items(),
+                                                                                   key=lambda kv: str(kv[0])):
         row = {"env": env, "horizon": horizon, "method": method, "source": source, "episodes": len(rs),
                "success": round(float(np.mean([r["success"] for r in rs])), 4),
                "plan_s_mean": round(float(np.mean([r["plan_s"] for r in rs])), 2),
@@ -53,6 +54,8 @@ def summarise(runs: list[compare.Run]) -> list[dict]:
             row["tag"] = tag
         if preset != "paper":
             row["preset"] = preset
+        if look != "default":
+            row["look"] = look
         if source == "generated":  # the generation seeds pooled in this row
             row["video_seeds"] = sorted({r.get("video_seed", 0) for r in rs})
         stamps = [r.get("code") or {} for r in rs]  # gvpwm_ros.eval.runner.code_version, absent on older runs
@@ -78,7 +81,7 @@ def _cell(rows: list[dict], key: str = "success", preset: str = "paper", first: 
     """One table cell; with first=True a longer run's success is given on the first FIRST tasks too (Table 4:
     the ablations ran there, and the tasks differ in difficulty)."""
     hits = [r for r in rows if all(r.get(k) == v for k, v in match.items()) and not r.get("tag")
-            and "severity" not in r and _preset(r) == preset]
+            and "severity" not in r and "look" not in r and _preset(r) == preset]
     if not hits:
         return ""
     r = hits[0]
@@ -164,7 +167,8 @@ def render_report(rows: list[dict], split: str = "val", pooled: list[dict] | Non
             if any(cells):
                 body.append([_display(method, preset)] + cells)
     out += [_table(["Variant", "oracle", "generated", "mb10", "none"], body), ""]
-    variants = [r for r in rows if r.get("tag") or "severity" in r]
+    out += _looks_table(rows)
+    variants = [r for r in rows if (r.get("tag") or "severity" in r) and not _in_looks_table(r, rows)]
     if variants:
         out += ["## Other runs (tagged variants, severities)", ""]
         body = [[r["env"], str(r["horizon"]), _display(r["method"], _preset(r)), r["source"],
@@ -185,7 +189,8 @@ def render_report(rows: list[dict], split: str = "val", pooled: list[dict] | Non
                 "a one-thread 500 x 512 x 512 product; 49 to 124 GFLOP/s seen here) and the "
                 "mean share of the CPU time the host took (steal) during its episodes; the oldest runs carry "
                 "neither. Planning times compare only between runs at similar speeds and steal.", ""]
-        body = [[r["env"], str(r["horizon"]), _display(r["method"], _preset(r)), r["source"],
+        body = [[r["env"], str(r["horizon"]), _display(r["method"], _preset(r)),
+                 r["source"] + (f" (look {r['look']})" if "look" in r else ""),
                  str(r.get("severity", "")), r.get("tag", ""), str(r["episodes"]), ", ".join(r["code_commits"]),
                  str(r.get("episodes_uncommitted_code", 0)), ", ".join(r["models"]),
                  str(r.get("worker_gflops_median", "")), str(r.get("episode_steal_mean", ""))] for r in stamped]
@@ -193,6 +198,56 @@ def render_report(rows: list[dict], split: str = "val", pooled: list[dict] | Non
                         "episodes with uncommitted code", "checkpoint sha256 (first 16)", "worker GFLOP/s",
                         "steal"], body), ""]
     return "\n".join(out)
+
+
+LOOK_ORDER = ("default", "studio", "lab", "night")  # gvpwm_ros/envs/pusht_looks.py
+
+
+def _look_groups(rows: list[dict]) -> dict[tuple, dict[str, dict]]:
+    """(env, T, method, preset, source, tag) -> look -> row, for the configurations run in a look other than the
+    own one (their own-look row included)."""
+    keys = {(r["env"], r["horizon"], r["method"], _preset(r), r["source"], r.get("tag", "")) for r in rows
+            if "look" in r}
+    groups: dict[tuple, dict[str, dict]] = {}
+    for r in rows:
+        key = (r["env"], r["horizon"], r["method"], _preset(r), r["source"], r.get("tag", ""))
+        if key in keys and "severity" not in r:
+            groups.setdefault(key, {})[r.get("look", "default")] = r
+    return groups
+
+
+def _in_looks_table(row: dict, rows: list[dict]) -> bool:
+    key = (row["env"], row["horizon"], row["method"], _preset(row), row["source"], row.get("tag", ""))
+    return key in _look_groups(rows)
+
+
+def _looks_table(rows: list[dict]) -> list[str]:
+    """Table 5: one configuration per row, its success in each camera look (envs/pusht_looks.py) with the 95 %
+    interval, and each other look's success as a share of the own look's."""
+    groups = _look_groups(rows)
+    if not groups:
+        return []
+    out = ["## Table 5: another camera (the same tasks drawn in other looks)", "",
+           "Success per camera look (gvpwm_ros/envs/pusht_looks.py; studio is the look choices are made on, lab and "
+           "night are held out of training and choices), the 95 % interval and, in brackets, the share of the own "
+           "(default) look's success. A tag names the world model (docs/models.md); untagged is the shipped one.", ""]
+    body = []
+    for (env, horizon, method, preset, source, tag), by_look in sorted(groups.items(), key=lambda kv: str(kv[0])):
+        own = by_look.get("default")
+        cells = []
+        for look in LOOK_ORDER:
+            r = by_look.get(look)
+            if r is None:
+                cells.append("")
+                continue
+            cell = "{:.2f} ({:.2f} to {:.2f}".format(r["success"], *r["success_ci95"])
+            cell += f", n={r['episodes']})" if r["episodes"] != 50 else ")"
+            if look != "default" and own and own["success"] > 0:
+                cell += f" [{r['success'] / own['success']:.2f}]"
+            cells.append(cell)
+        body.append([f"{'Push-T' if env == 'pusht' else 'Wall'} T={horizon}", _display(method, preset), source,
+                     tag or "shipped"] + cells)
+    return out + [_table(["setting", "method", "source", "world model"] + list(LOOK_ORDER), body), ""]
 
 
 def seed_list(seeds: list[int]) -> str:
@@ -284,7 +339,7 @@ def plot_report(rows: list[dict], out_dir: Path) -> list[Path]:
     import matplotlib.pyplot as plt
 
     paths = []
-    plain = [r for r in rows if not r.get("tag") and "severity" not in r]
+    plain = [r for r in rows if not r.get("tag") and "severity" not in r and "look" not in r]
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
     for ax, env in zip(axes, ("pusht", "wall")):
         for method, source, preset in (("gvpwm", "oracle", "tuned"), ("gvpwm", "oracle", "paper"),

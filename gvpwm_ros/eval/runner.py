@@ -59,6 +59,9 @@ class EvalSpec:
     plans: str | None = None
     """For source generated: a folder of pre-generated plans (`gvpwm video generate`) to read instead of generating;
     its index must name the same seed and generator."""
+    look: str = "default"
+    """The camera look the task's images are drawn in (Push-T, envs/pusht_looks.py): observations, goal and the
+    replayed or generated plan alike; "default" is the renderer the world models were trained on."""
     resolution: int = 64
 
     def __post_init__(self) -> None:
@@ -87,6 +90,16 @@ class EvalSpec:
             raise ValueError("a generator other than the shipped one needs a --tag (its runs are a variant)")
         if self.video_seed < 0:
             raise ValueError(f"video_seed must be >= 0, got {self.video_seed}")
+        if self.look != "default":
+            from gvpwm_ros.envs.pusht_looks import get_look
+            from gvpwm_ros.video.sources import LOOK_SOURCES
+
+            get_look(self.look)
+            if self.env != "pusht":
+                raise ValueError(f"camera looks are Push-T's; {self.env} has only the look 'default'")
+            if self.source not in (*LOOK_SOURCES, "none"):
+                raise ValueError(f"look {self.look!r} takes the sources {', '.join(LOOK_SOURCES)} or none, not "
+                                 f"{self.source!r} (the corruptions redraw scenes in the own look)")
 
     @property
     def name(self) -> str:
@@ -99,6 +112,8 @@ class EvalSpec:
             parts.append(self.ablation)
         if self.video_seed:
             parts.append(f"v{self.video_seed}")
+        if self.look != "default":
+            parts.append(f"look-{self.look}")
         if self.tag:
             parts.append(self.tag)
         return "_".join(parts)
@@ -123,7 +138,7 @@ def _init_worker(spec_dict: dict) -> None:
     spec = EvalSpec(**spec_dict)
     tasks, _ = load_taskset(spec.env, spec.horizon, verify=0, split=spec.split)
     _WORKER["spec"] = spec
-    _WORKER["tasks"] = {t.task_id: t for t in tasks}
+    _WORKER["tasks"] = {t.task_id: t.seen_through(spec.look) for t in tasks}
     _WORKER["planner"] = make_planner(spec.method, spec.env, spec.horizon, world_model=spec.world_model,
                                       idm=spec.idm, ablation=spec.ablation, overrides=spec.overrides or None,
                                       preset=spec.preset)
@@ -147,6 +162,8 @@ def _run_one(task_id: str) -> dict:
     machine = {**_WORKER["machine"], "episode_steal": steal_share(before, cpu_jiffies())}
     record.update(setting=spec.name, ablation=spec.ablation, tag=spec.tag, preset=spec.preset, split=spec.split,
                   machine=machine)
+    if spec.look != "default":
+        record["look"] = spec.look
     if spec.source == "generated":
         record["video_seed"] = spec.video_seed
     planner = _WORKER["planner"]
@@ -182,10 +199,11 @@ def model_version(spec: EvalSpec, generator_sha256: str | None = None) -> dict:
     beside the code: the shipped default can change between runs, and a run's records then still say which model
     made them. UniPi loads the inverse-dynamics model; every other method the world model. generator_sha256: the
     generated plans' plans_generator_sha256, when the caller has it already."""
-    from gvpwm_ros.planning.factory import default_checkpoint
+    from gvpwm_ros.planning.factory import default_checkpoint, resolve_checkpoint
 
     kind, path = (("idm", spec.idm or default_checkpoint(spec.env, "idm")) if spec.method == "unipi"
-                  else ("world_model", spec.world_model or default_checkpoint(spec.env, "wm")))
+                  else ("world_model", resolve_checkpoint(spec.world_model) if spec.world_model
+                        else default_checkpoint(spec.env, "wm")))
     models = {kind: checkpoint_digest(path)}
     if spec.source == "generated":
         models["video_generator"] = (generator_sha256 or plans_generator_sha256(spec))[:16]

@@ -24,11 +24,21 @@ def default_checkpoint(env: str, kind: str = "wm") -> Path:
     return CHECKPOINT_DIR / f"{env}_{kind}.pt"
 
 
+def resolve_checkpoint(name_or_path: str | Path) -> Path:
+    """A checkpoint path as given, or, for a bare name of a shipped one (no folder, no suffix), its file:
+    "pusht_wm_anylook" -> gvpwm_ros/checkpoints/pusht_wm_anylook.pt."""
+    path = Path(name_or_path)
+    if not path.suffix and path.parent == Path(".") and (CHECKPOINT_DIR / f"{path}.pt").is_file():
+        return CHECKPOINT_DIR / f"{path}.pt"
+    return path
+
+
 def make_planner(method: str, env: str, horizon: int, world_model=None, idm: str | Path | None = None,
                  ablation: str | None = None, overrides: dict | None = None, preset: str = "tuned") -> Planner:
     """A planner for (env, horizon).
 
-    method: gvpwm | mpc_cem | mpc_gd | unipi. world_model: a loaded model or a checkpoint path (default: shipped).
+    method: gvpwm | mpc_cem | mpc_gd | unipi. world_model: a loaded model, a checkpoint path or a shipped
+    checkpoint's name (resolve_checkpoint; default: the shipped <env>_wm).
     ablation: a key of planning.config.ABLATIONS (gvpwm only). preset: GVP-WM's configuration the ablation and
     overrides start from, "tuned" (planning.config.tuned_config, for the shipped world models) or "paper"
     (Appendix C); the baselines have one configuration each and ignore it. overrides: config fields to change, by
@@ -54,7 +64,8 @@ def make_planner(method: str, env: str, horizon: int, world_model=None, idm: str
     from gvpwm_ros.world_model.model import load_checkpoint
 
     if world_model is None or isinstance(world_model, (str, Path)):
-        world_model, _ = load_checkpoint(world_model or default_checkpoint(env, "wm"))
+        world_model, _ = load_checkpoint(resolve_checkpoint(world_model) if world_model
+                                         else default_checkpoint(env, "wm"))
     if method == "gvpwm":
         config = preset_config(preset, env, horizon)
         if ablation:

@@ -29,6 +29,8 @@ SIM_NODE = (
           "(a planner; gvpwm launch counts the planner and the recorder it starts unless this is set)"),
     Param("start_delay_s", 0.5, "seconds to wait before the first episode, after the subscribers are there: "
           "lets them match the other topics too"),
+    Param("look", "default", "how the camera draws Push-T (gvpwm_ros/envs/pusht_looks.py): default (the renderer "
+          "the world models were trained on), or studio, lab, night: other cameras' looks, same physics and tasks"),
     Param("real_time_factor", 1.0, "realtime: simulated seconds per wall-clock second"),
     Param("stale_steps", 1, "realtime: a command answering an observation more than this many model steps old "
           "is stale: dropped and counted"),
@@ -45,6 +47,8 @@ VIDEO_NODE = (
     Param("generator", "", "source generated: the video generator checkpoint (.pt); empty: the shipped "
           "gvpwm_ros/checkpoints/<env>_videogen.pt"),
     Param("resolution", 64, "side of the published frames, pixels (the observation size)"),
+    Param("look", "default", "the camera look the replayed sources (oracle, mb3, mb5, mb10) and the generated "
+          "source's start image are drawn in: sim_node's look"),
     Param("taskset_dir", "", "folder of task set files to find tasks in; empty: the shipped sets"),
     Param("split", "val", "shipped task set split to find tasks in (val or test); a task in neither is re-made "
           "from the seed in its id"),
@@ -54,7 +58,8 @@ VIDEO_NODE = (
 
 PLANNER_NODE = (
     Param("method", "gvpwm", "planner: gvpwm, mpc_cem, mpc_gd or unipi"),
-    Param("world_model", "", "world-model checkpoint (.pt); empty: the shipped gvpwm_ros/checkpoints/<env>_wm.pt"),
+    Param("world_model", "", "world-model checkpoint (.pt) or a shipped one's name (pusht_wm_anylook: Push-T "
+          "through another camera, docs/models.md); empty: the shipped gvpwm_ros/checkpoints/<env>_wm.pt"),
     Param("idm", "", "inverse-dynamics checkpoint for unipi; empty: the shipped <env>_idm.pt"),
     Param("preset", "tuned", "GVP-WM configuration the ablation and overrides start from: tuned "
           "(gvpwm_ros.planning.config.tuned_config, for the shipped world models) or paper (Appendix C)"),

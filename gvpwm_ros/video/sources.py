@@ -122,6 +122,11 @@ SOURCES: dict[str, VideoSource] = {
 }
 
 
+LOOK_SOURCES = ("oracle", "mb3", "mb5", "mb10", "generated")
+"""Sources that draw a task seen through another camera's look (Task.look): the replays, blurred or not, and the
+generator (which starts from the task's start image); the synthetic corruptions redraw scenes in the own look."""
+
+
 def make_video_plan(task: Task, source: str, resolution: int = 64, frameskip: int = 5,
                     severity: float | None = None, seed: int = 0, generator: str = "") -> VideoPlan:
     """The video plan of `source` for `task`, aligned to `frameskip`; deterministic given the seed. `generator`:
@@ -137,6 +142,9 @@ def make_video_plan(task: Task, source: str, resolution: int = 64, frameskip: in
         raise ValueError(f"video source {source!r} has no severity (only {', '.join(_DESCRIPTIONS)} do)")
     if generator and not spec.uses_generator:
         raise ValueError(f"video source {source!r} takes no generator (only generated does)")
+    if task.look != "default" and source not in LOOK_SOURCES:
+        raise ValueError(f"video source {source!r} draws in the project's own look only; a task seen through the "
+                         f"{task.look!r} look takes {', '.join(LOOK_SOURCES)}")
     steps = len(task.actions)
     if frameskip < 1 or steps % frameskip:
         raise ValueError(f"frameskip {frameskip} must divide the task's {steps} env steps")

@@ -1,4 +1,5 @@
-"""A blur-robust E_phi: the encoder fine-tuned so that a motion-blurred frame encodes where its sharp frame would.
+"""A blur- and appearance-robust E_phi: the encoder fine-tuned so that a motion-blurred frame, or a frame drawn
+in another camera's look, encodes where its sharp frame in the project's own look would.
 
 Why: GVP-WM sees a video plan only through E_phi, and our keypoint encoder was trained on sharp simulator frames.
 A generated video smears fast motion; under MB-10 (the paper's heaviest blur) the frozen encoder places the agent
@@ -14,11 +15,18 @@ proprio readout are the teacher's unchanged: the result is a drop-in world model
 for observations, goal and video alike (one E_phi, as in the paper). The windows are drawn from the training
 data's episodes with the same centred window as `gvpwm_ros.video.blur` and a range of sizes, not just the
 evaluation's 3, 5 and 10.
+
+Another camera (Push-T, `look_fraction` > 0): a share of every batch re-renders the window's stored states in a
+random look (envs/pusht_looks.py `training_look`: colours, wall widths, agent outline, goal region, camera blur and
+noise) before the temporal mean, and the target is still the teacher's latent of the own-look sharp frame, so the
+encoder learns to read poses, not colours. The named looks (studio, lab, night) are never drawn; "studio" gives the
+validation figures.
 """
 
 from __future__ import annotations
 
 import copy
+import dataclasses
 import json
 import math
 import time
@@ -30,8 +38,10 @@ import torch
 from tqdm import tqdm
 
 from gvpwm_ros.data.dataset import load_dataset, load_shard
+from gvpwm_ros.envs.pusht import DEFAULT_GOAL_POSE, render_pusht
+from gvpwm_ros.envs.pusht_looks import VALIDATION_LOOKS, Look, camera, get_look, training_look
 from gvpwm_ros.video.blur import blur_window
-from gvpwm_ros.world_model.keypoints import to_float_images
+from gvpwm_ros.world_model.keypoints import KeypointEncoder, reconstruction_loss, to_float_images
 from gvpwm_ros.world_model.model import WorldModel, load_checkpoint, save_checkpoint
 
 
@@ -56,6 +66,16 @@ class BlurDistillConfig:
     """Largest blur window k drawn (env-step frames)."""
     sharp_fraction: float = 0.25
     """Share of each batch that is sharp frames (k = 1): keeps the observations' latents where they were."""
+    look_fraction: float = 0.0
+    """Share of each batch (beyond the sharp own-look frames) re-rendered in a random camera look (Push-T only):
+    appearance invariance for cameras other than the project's renderer. 0: blur only."""
+    adapter: int = 0
+    """> 0: instead of fine-tuning the encoder, train an appearance adapter of this width in front of it
+    (world_model/appearance.py), the encoder frozen, on the own-look frame of each input's window (pixels) and
+    the teacher's latent of it; 0: fine-tune the encoder."""
+    pixel_weight: float = 1.0
+    """With an adapter: weight of its pixel loss (foreground-weighted MSE to the own-look frame) beside the latent
+    MSE."""
     lr: float = 3e-4
     batch: int = 64
     episodes: int = 200
@@ -68,6 +88,8 @@ class BlurDistillConfig:
     threads: int = 2
     windows: tuple[int, ...] = field(default=(1, 3, 5, 10))
     """Window sizes the validation figures are reported at."""
+    val_looks: tuple[str, ...] = field(default=VALIDATION_LOOKS)
+    """Named looks the validation figures are reported in (sharp frames), when look_fraction > 0."""
 
     def __post_init__(self) -> None:
         if not self.data:
@@ -76,6 +98,12 @@ class BlurDistillConfig:
             raise ValueError(f"BlurDistillConfig.max_window must be an int >= 2, got {self.max_window!r}")
         if not 0.0 <= self.sharp_fraction < 1.0:
             raise ValueError(f"BlurDistillConfig.sharp_fraction must be in [0, 1), got {self.sharp_fraction!r}")
+        if not 0.0 <= self.look_fraction <= 1.0:
+            raise ValueError(f"BlurDistillConfig.look_fraction must be in [0, 1], got {self.look_fraction!r}")
+        for name in self.val_looks:
+            get_look(name)
+        if not (isinstance(self.adapter, int) and self.adapter >= 0):
+            raise ValueError(f"BlurDistillConfig.adapter must be an int >= 0, got {self.adapter!r}")
         if not (isinstance(self.max_steps, int) and self.max_steps >= 0):
             raise ValueError(f"BlurDistillConfig.max_steps must be an int >= 0, got {self.max_steps!r}")
         for name in ("minutes", "lr", "batch", "episodes", "val_episodes", "val_windows", "eval_every", "threads"):
@@ -84,10 +112,11 @@ class BlurDistillConfig:
 
 
 class FrameWindows:
-    """Episodes' env-step frames in memory, and centred temporal means over them (the MB-k of video.blur)."""
+    """Episodes' env-step frames and states in memory, and centred temporal means over them (the MB-k of
+    video.blur), in the frames' own look or re-rendered from the states in another (Push-T)."""
 
     def __init__(self, folders: list[str], episodes: int, env: str | None = None) -> None:
-        obs, starts, lengths = [], [], []
+        obs, states, starts, lengths = [], [], [], []
         offset = 0
         for folder in folders:
             meta = load_dataset(folder, with_obs=False).meta
@@ -98,28 +127,51 @@ class FrameWindows:
                     break
                 shard = load_shard(folder, meta, name)
                 obs.append(shard.obs)
+                states.append(shard.state)
                 starts.extend(offset + shard.episode_start)
                 lengths.extend(shard.episode_length)
                 offset += len(shard.obs)
         if not lengths:
             raise ValueError(f"no episodes in {folders}")
-        self.obs = np.concatenate(obs)
+        self.obs, self.states = np.concatenate(obs), np.concatenate(states)
         self.starts, self.lengths = np.asarray(starts), np.asarray(lengths)
 
     def sample(self, rng: np.random.Generator, n: int, max_window: int, sharp_fraction: float,
-               k: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """(n, R, R, 3) uint8 blurred inputs and (n,) indices of their centre frames (the teacher's targets)."""
+               k: int | None = None, look_fraction: float = 0.0, look: Look | None = None,
+               with_own: bool = False) -> tuple[np.ndarray, ...]:
+        """(n, R, R, 3) uint8 blurred inputs and (n,) indices of their centre frames (the teacher's targets);
+        with_own, also (n, R, R, 3) each input's window in the own look (an appearance adapter's target).
+        Sharp own-look frames make `sharp_fraction` of the batch; of the rest, `look_fraction` is drawn in random
+        looks (or every frame in `look`, if given), each with a random blur window (k, if given)."""
         episode = rng.integers(len(self.lengths), size=n)
-        inputs, centres = [], []
+        inputs, centres, own = [], [], []
         for e in episode:
             length, start = int(self.lengths[e]), int(self.starts[e])
             i = int(rng.integers(length))
-            size = k if k is not None else 1 if rng.random() < sharp_fraction else int(rng.integers(2, max_window + 1))
+            sharp = k is None and look is None and rng.random() < sharp_fraction
+            drawn = look  # a random look only where look_fraction > 0, so blur-only runs draw what they always drew
+            if look is None and not sharp and look_fraction > 0 and rng.random() < look_fraction:
+                drawn = training_look(rng)
+            # Own-look inputs are sharp or blurred (k >= 2); a drawn look is either (k >= 1).
+            size = k if k is not None else 1 if sharp else int(rng.integers(1 if drawn else 2, max_window + 1))
             lo, hi = blur_window(i, size, length)
             window = self.obs[start + lo : start + hi].astype(np.float64)
-            inputs.append(np.floor(window.mean(0) + 0.5).astype(np.uint8))  # rounded as motion_blur rounds
+            own.append(np.floor(window.mean(0) + 0.5).astype(np.uint8))  # rounded as motion_blur rounds
+            inputs.append(own[-1] if drawn is None else self._render_window(rng, drawn, start + lo, start + hi))
             centres.append(start + i)
+        if with_own:
+            return np.stack(inputs), np.asarray(centres), np.stack(own)
         return np.stack(inputs), np.asarray(centres)
+
+    def _render_window(self, rng: np.random.Generator, look: Look, lo: int, hi: int) -> np.ndarray:
+        """The temporal mean of frames lo:hi re-drawn in `look` (camera blur and noise applied once, after it)."""
+        resolution = self.obs.shape[1]
+        region = DEFAULT_GOAL_POSE if rng.random() < 0.5 else np.array(
+            [*rng.uniform(100, 400, size=2), rng.uniform(-np.pi, np.pi)])
+        scene = dataclasses.replace(look, blur_sigma=0.0, noise_std=0.0)
+        frames = np.stack([render_pusht(s, resolution, look=scene, goal_region=region) for s in self.states[lo:hi]])
+        mean = np.floor(frames.astype(np.float64).mean(0) + 0.5).astype(np.uint8)
+        return camera(mean, look, rng.bytes(8))
 
 
 def _encode(encoder: torch.nn.Module, frames: np.ndarray) -> torch.Tensor:
@@ -131,6 +183,20 @@ def distill_loss(student: torch.nn.Module, teacher: WorldModel, blurred: np.ndar
     with torch.no_grad():
         target = teacher.encode_visual(torch.from_numpy(sharp))
     return (_encode(student, blurred) - target).pow(2).mean()
+
+
+def adapter_loss(student: KeypointEncoder, teacher: WorldModel, inputs: np.ndarray, own: np.ndarray,
+                 pixel_weight: float) -> torch.Tensor:
+    """An appearance adapter's loss: its redrawing of each input against the input's own-look frame (the
+    foreground-weighted MSE the autoencoder was trained with) plus the frozen encoder's latent of the redrawing
+    against its latent of that frame."""
+    images, target = to_float_images(torch.from_numpy(inputs)), to_float_images(torch.from_numpy(own))
+    redrawn = student.adapter(images)
+    with torch.no_grad():
+        z_target = teacher.encoder(target).flatten(1)
+    latent = (teacher.encoder(redrawn).flatten(1) - z_target).pow(2).mean()
+    c = teacher.cfg
+    return latent + pixel_weight * reconstruction_loss(redrawn, target, c.ink_weight, c.colour_weight)
 
 
 @torch.no_grad()
@@ -145,6 +211,13 @@ def validate(student: torch.nn.Module, teacher: WorldModel, val: FrameWindows, c
         out[f"mb{k}"] = {"student": float((_encode(student, x) - target).pow(2).mean())}
         if with_teacher:
             out[f"mb{k}"]["teacher"] = float((teacher.encode_visual(torch.from_numpy(x)) - target).pow(2).mean())
+    for name in cfg.val_looks if cfg.look_fraction > 0 else ():
+        rng = np.random.default_rng(cfg.seed + 2000)
+        x, centres = val.sample(rng, cfg.val_windows, cfg.max_window, 0.0, k=1, look=get_look(name))
+        target = teacher.encode_visual(torch.from_numpy(val.obs[centres]))
+        out[f"look_{name}"] = {"student": float((_encode(student, x) - target).pow(2).mean())}
+        if with_teacher:
+            out[f"look_{name}"]["teacher"] = float((teacher.encode_visual(torch.from_numpy(x)) - target).pow(2).mean())
     return out
 
 
@@ -159,9 +232,22 @@ def distill(cfg: BlurDistillConfig) -> Path:
     log_path = out / "log.jsonl"
     log_path.write_text("")
     env = teacher.cfg.env  # the model's own config says which env's frames it encodes
+    if cfg.look_fraction > 0 and env != "pusht":
+        raise ValueError(f"look_fraction applies to Push-T models (the looks are Push-T's), not to a {env} model")
     train, val = FrameWindows(cfg.data, cfg.episodes, env), FrameWindows([cfg.val], cfg.val_episodes, env)
-    student = copy.deepcopy(teacher.encoder).train().requires_grad_(True)
-    opt = torch.optim.Adam(student.parameters(), lr=cfg.lr)
+    teacher.requires_grad_(False)
+    model_cfg = teacher.cfg
+    if cfg.adapter:  # the teacher's frozen encoder behind a new adapter, which alone learns
+        model_cfg = dataclasses.replace(teacher.cfg, appearance_adapter=cfg.adapter)
+        student = KeypointEncoder(model_cfg)
+        student.load_state_dict(teacher.encoder.state_dict(), strict=False)  # all but the new adapter
+        student.train().requires_grad_(False)
+        student.adapter.requires_grad_(True)
+        trained = list(student.adapter.parameters())
+    else:
+        student = copy.deepcopy(teacher.encoder).train().requires_grad_(True)
+        trained = list(student.parameters())
+    opt = torch.optim.Adam(trained, lr=cfg.lr)
     before = validate(student.eval(), teacher, val, cfg)
     student.train()
     budget, start, step = cfg.minutes * 60.0, time.perf_counter(), 0
@@ -173,8 +259,14 @@ def distill(cfg: BlurDistillConfig) -> Path:
         progress = step / cfg.max_steps if cfg.max_steps else spent / budget
         for group in opt.param_groups:
             group["lr"] = cfg.lr * min(1.0, (step + 1) / WARMUP) * 0.5 * (1 + math.cos(math.pi * progress))
-        x, centres = train.sample(rng, cfg.batch, cfg.max_window, cfg.sharp_fraction)
-        loss = distill_loss(student, teacher, x, train.obs[centres])
+        if cfg.adapter:
+            x, _, own = train.sample(rng, cfg.batch, cfg.max_window, cfg.sharp_fraction,
+                                     look_fraction=cfg.look_fraction, with_own=True)
+            loss = adapter_loss(student, teacher, x, own, cfg.pixel_weight)
+        else:
+            x, centres = train.sample(rng, cfg.batch, cfg.max_window, cfg.sharp_fraction,
+                                      look_fraction=cfg.look_fraction)
+            loss = distill_loss(student, teacher, x, train.obs[centres])
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -183,17 +275,22 @@ def distill(cfg: BlurDistillConfig) -> Path:
         if step % cfg.eval_every == 0:
             record["val"] = validate(student.eval(), teacher, val, cfg, with_teacher=False)
             student.train()
-            bar.set_postfix(step=step, mb10=f"{record['val'].get('mb10', {}).get('student', float('nan')):.2e}")
+            shown = {key: f"{value['student']:.2e}" for key, value in record["val"].items()
+                     if key == "mb10" or key.startswith("look_")}
+            bar.set_postfix(step=step, **shown)
         with log_path.open("a") as f:
             f.write(json.dumps(record) + "\n")
         bar.update(int(time.perf_counter() - start) - bar.n)
     bar.close()
     after = validate(student.eval(), teacher, val, cfg)
     model = teacher
-    model.encoder.load_state_dict(student.state_dict())
+    model.cfg, model.encoder = model_cfg, student.eval()  # the teacher's trunk, with the adapter if one was trained
     meta = dict(meta)
     meta["blur_distill"] = {"config": asdict(cfg), "steps": step, "val_before": before, "val_after": after}
-    meta["note"] = (f"{cfg.checkpoint} with its encoder distilled for motion blur (world_model/blur_robust.py): "
+    what = "motion blur and other cameras' looks" if cfg.look_fraction > 0 else "motion blur"
+    how = f"an appearance adapter (width {cfg.adapter}) trained in front of its frozen encoder" if cfg.adapter else \
+        "its encoder distilled"
+    meta["note"] = (f"{cfg.checkpoint} with {how} for {what} (world_model/blur_robust.py): "
                     f"{step} steps in {cfg.minutes:g} min; decoder, predictor and proprio readout unchanged")
     ckpt = out / "model.pt"
     save_checkpoint(model, ckpt, meta)

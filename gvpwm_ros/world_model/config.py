@@ -17,6 +17,9 @@ class WorldModelConfig:
     """K: spatial-softmax keypoints; the visual latent is their (x, y) in [-1, 1]: 2K numbers."""
     encoder_channels: int = 32
     """Width of the encoder's and decoder's conv trunks."""
+    appearance_adapter: int = 0
+    """Width of the appearance adapter in front of the encoder (world_model/appearance.py: other cameras' frames
+    redrawn in the own look); 0: none."""
     ink_weight: float = 20.0
     """Autoencoder loss weight added on drawn (non-white) pixels: Push-T's block. Wall's walls are large static
     areas, so its model uses a small value."""
@@ -51,6 +54,8 @@ class WorldModelConfig:
         for name in ("resolution", "keypoints", "encoder_channels", "history", "frameskip", "hidden", "layers"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if self.appearance_adapter < 0:
+            raise ValueError(f"appearance_adapter must be >= 0, got {self.appearance_adapter}")
         if self.resolution % 4:
             raise ValueError(f"resolution must be a multiple of 4, got {self.resolution}")
 

@@ -12,6 +12,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from gvpwm_ros.world_model.appearance import AppearanceAdapter
 from gvpwm_ros.world_model.config import WorldModelConfig
 
 
@@ -40,10 +41,14 @@ class KeypointEncoder(nn.Module):
             nn.Conv2d(c, cfg.keypoints, 1),
         )
         self.log_temperature = nn.Parameter(torch.tensor(0.0))
+        self.adapter = AppearanceAdapter(cfg.appearance_adapter) if cfg.appearance_adapter else None
+        """Optional: other cameras' frames redrawn in the own look before the trunk (world_model/appearance.py)."""
         self.register_buffer("grid", coord_grid(cfg.resolution), persistent=False)
         self.register_buffer("half_grid", coord_grid(cfg.resolution // 2).flatten(1), persistent=False)
 
     def heatmaps(self, images: torch.Tensor) -> torch.Tensor:
+        if self.adapter is not None:
+            images = self.adapter(images)
         x = torch.cat([images, self.grid.expand(len(images), -1, -1, -1)], dim=1)
         logits = self.trunk(x)  # (B, K, R/2, R/2)
         b, k = logits.shape[:2]

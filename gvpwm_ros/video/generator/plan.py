@@ -28,12 +28,13 @@ def generate_env_step_frames(start: np.ndarray, goal: np.ndarray, horizon: int, 
     return align_to_steps(frames, horizon, frameskip, 1)
 
 
-def render_state(env: str, state: np.ndarray, resolution: int, layout: np.ndarray | None = None) -> np.ndarray:
+def render_state(env: str, state: np.ndarray, resolution: int, layout: np.ndarray | None = None,
+                 look: str = "default") -> np.ndarray:
     """(R, R, 3) uint8: the observation a simulator reset to `state` (and Wall's `layout`) shows, as sim_node's first
     observation of a task is: the start image of a Task message, which carries the start state but no image."""
     from gvpwm_ros.envs import make
 
-    sim = make(env, resolution=resolution)
+    sim = make(env, resolution=resolution, **({"look": look} if look != "default" else {}))
     state = np.asarray(state, dtype=np.float64)
     if env == "wall":
         if layout is None or len(layout) != 2:
