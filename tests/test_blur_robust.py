@@ -154,20 +154,22 @@ def test_looks_are_push_t_only(tmp_path):
                                   look_fraction=0.5))
 
 
-def test_an_untrained_adapter_is_the_identity_and_round_trips(setup, tmp_path):
+def test_an_adapter_draws_in_the_own_looks_colours_and_round_trips(setup, tmp_path):
     import dataclasses
 
+    from gvpwm_ros.world_model.appearance import OWN_COLOURS
     from gvpwm_ros.world_model.keypoints import KeypointEncoder
 
     teacher, _ = load_checkpoint(setup / "teacher.pt")
     cfg = dataclasses.replace(teacher.cfg, appearance_adapter=8)
     encoder = KeypointEncoder(cfg)
-    encoder.load_state_dict(teacher.encoder.state_dict(), strict=False)
+    encoder.load_state_dict(teacher.encoder.state_dict(), strict=False)  # all but the new adapter
     frames = torch.from_numpy(FrameWindows([str(setup / "train")], episodes=2).obs[:6])
     with torch.no_grad():
-        assert torch.equal(encoder.adapter(frames.permute(0, 3, 1, 2).float() / 255), frames.permute(0, 3, 1, 2) / 255)
-        assert torch.allclose(encoder(frames.permute(0, 3, 1, 2).float() / 255), teacher.encoder(
-            frames.permute(0, 3, 1, 2).float() / 255))
+        redrawn = encoder.adapter(frames.permute(0, 3, 1, 2).float() / 255)
+    colours = torch.tensor(OWN_COLOURS, dtype=torch.float32) / 255
+    lo, hi = colours.min(0).values[None, :, None, None], colours.max(0).values[None, :, None, None]
+    assert redrawn.shape == (6, 3, 32, 32) and bool(((redrawn >= lo - 1e-6) & (redrawn <= hi + 1e-6)).all())
     teacher.cfg, teacher.encoder = cfg, encoder
     save_checkpoint(teacher, tmp_path / "adapted.pt", {"note": "adapted"})
     loaded, _ = load_checkpoint(tmp_path / "adapted.pt")
@@ -178,10 +180,11 @@ def test_an_untrained_adapter_is_the_identity_and_round_trips(setup, tmp_path):
 
 def test_an_adapter_learns_to_redraw_another_look_and_leaves_the_encoder(setup):
     from gvpwm_ros.envs.pusht_looks import LOOKS
+    from gvpwm_ros.world_model.appearance import AppearanceAdapter
 
     cfg = BlurDistillConfig(checkpoint=str(setup / "teacher.pt"), data=[str(setup / "train")],
                             val=str(setup / "train"), out=str(setup / "run_adapter"), minutes=5.0, max_steps=100,
-                            lr=2e-3, batch=16, val_windows=50, eval_every=100, look_fraction=1.0, adapter=8)
+                            lr=5e-3, batch=16, val_windows=50, eval_every=100, look_fraction=1.0, adapter=8)
     student, meta = load_checkpoint(distill(cfg))
     teacher, _ = load_checkpoint(setup / "teacher.pt")
     assert "appearance adapter" in meta["note"] and student.cfg.appearance_adapter == 8
@@ -189,9 +192,11 @@ def test_an_adapter_learns_to_redraw_another_look_and_leaves_the_encoder(setup):
     windows = FrameWindows([str(setup / "train")], episodes=2)
     x, _, own = windows.sample(np.random.default_rng(9), 32, 12, 0.0, k=1, look=LOOKS["studio"], with_own=True)
     x, own = (torch.from_numpy(a).permute(0, 3, 1, 2).float() / 255 for a in (x, own))
+    torch.manual_seed(cfg.seed)
+    fresh = AppearanceAdapter(8)  # where training started
     with torch.no_grad():
-        redrawn = student.encoder.adapter(x)
-    assert (redrawn - own).pow(2).mean() < 0.5 * (x - own).pow(2).mean()  # towards the own look's frame
+        before, after = ((adapter(x) - own).pow(2).mean() for adapter in (fresh, student.encoder.adapter))
+    assert after < 0.8 * before  # towards the own look's frame (measured 0.63 after these 100 steps)
     trunk = {k: v for k, v in student.encoder.state_dict().items() if not k.startswith("adapter.")}
     for k, v in teacher.encoder.state_dict().items():
         assert torch.equal(trunk[k], v)  # only the adapter learned

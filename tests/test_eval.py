@@ -217,3 +217,23 @@ def test_merged_runs_come_in_the_tables_order_whatever_is_new(tmp_path):
     write_archive(tmp_path, {"b_run": StoredRun("b_run", {}, [{"task_id": "t1"}])})
     runs = merged(tmp_path, {"a_run": StoredRun("a_run", {}, [{"task_id": "t1"}])})
     assert list(runs) == ["a_run", "b_run"]
+
+
+def test_report_table5_puts_each_look_beside_the_own_one_and_keeps_looks_out_of_table1():
+    from gvpwm_ros.eval.report import render_report
+
+    def row(success, look=None, tag=""):
+        r = {"env": "pusht", "horizon": 25, "method": "gvpwm", "source": "oracle", "preset": "tuned",
+             "episodes": 50, "success": success, "success_ci95": [success - 0.1, success + 0.05],
+             "plan_s_mean": 3.0, "position_error_median": 5.0}
+        return {**r, **({"look": look} if look else {}), **({"tag": tag} if tag else {})}
+
+    rows = [row(0.9), row(0.3, "lab"), row(0.8, tag="anylook"), row(0.72, "lab", "anylook"), row(0.5, "night")]
+    report = render_report(rows)
+    assert "| GVP-WM (oracle) | 0.90 |" in report.split("## Table 1")[1].split("## Table 2")[0]
+    table5 = report.split("## Table 5")[1].split("\n\n")[2].splitlines()[2:]
+    assert table5 == [
+        "| Push-T T=25 | GVP-WM | oracle | shipped | 0.90 (0.80 to 0.95) |  | 0.30 (0.20 to 0.35) [0.33] | "
+        "0.50 (0.40 to 0.55) [0.56] |",
+        "| Push-T T=25 | GVP-WM | oracle | anylook | 0.80 (0.70 to 0.85) |  | 0.72 (0.62 to 0.77) [0.90] |  |"]
+    assert "## Other runs" not in report  # the tagged world model's runs are in Table 5, not among the variants

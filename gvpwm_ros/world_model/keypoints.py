@@ -12,7 +12,6 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from gvpwm_ros.world_model.appearance import AppearanceAdapter
 from gvpwm_ros.world_model.config import WorldModelConfig
 
 
@@ -41,8 +40,12 @@ class KeypointEncoder(nn.Module):
             nn.Conv2d(c, cfg.keypoints, 1),
         )
         self.log_temperature = nn.Parameter(torch.tensor(0.0))
-        self.adapter = AppearanceAdapter(cfg.appearance_adapter) if cfg.appearance_adapter else None
+        self.adapter = None
         """Optional: other cameras' frames redrawn in the own look before the trunk (world_model/appearance.py)."""
+        if cfg.appearance_adapter:
+            from gvpwm_ros.world_model.appearance import AppearanceAdapter  # it draws on coord_grid, defined here
+
+            self.adapter = AppearanceAdapter(cfg.appearance_adapter)
         self.register_buffer("grid", coord_grid(cfg.resolution), persistent=False)
         self.register_buffer("half_grid", coord_grid(cfg.resolution // 2).flatten(1), persistent=False)
 
