@@ -79,7 +79,8 @@ def main() -> None:
     if teacher_manifest is not None and teacher_manifest.exists():
         # A distilled encoder on a shipped teacher: the predictor's data are the teacher's (its manifest says
         # which; the folders need not be on this machine), the distillation's are listed under blur_distill.
-        datasets = json.loads(teacher_manifest.read_text())["data"]
+        teacher = json.loads(teacher_manifest.read_text())  # a weight average lists its ingredients instead
+        datasets = teacher.get("data") or {"predictor": f"the teacher's: see {teacher_manifest.name}"}
     else:
         datasets = collect_datasets(train)
     encoder_train = train

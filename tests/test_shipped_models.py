@@ -24,6 +24,7 @@ def fresh_expert_frames(env: str, episodes: int = 4, steps: int = 150) -> list[d
 SHIPPED_WORLD_MODELS = ["pusht_wm", "wall_wm"]
 SHIPPED_IDMS = ["pusht_idm", "wall_idm"]
 SHIPPED_GENERATORS = ["pusht_videogen"]
+SHIPPED_CAMERA_MODELS = ["pusht_wm_anylook"]  # Push-T through other cameras' looks (docs/models.md)
 
 
 def test_package_data_ships_exactly_the_shipped_models():
@@ -32,7 +33,7 @@ def test_package_data_ships_exactly_the_shipped_models():
     pyproject = tomllib.loads((CKPT.parent.parent / "pyproject.toml").read_text())
     data = pyproject["tool"]["setuptools"]["package-data"]["gvpwm_ros"]
     listed = {entry.removeprefix("checkpoints/") for entry in data if entry.startswith("checkpoints/")}
-    expected = {f"{n}{ext}" for n in SHIPPED_WORLD_MODELS + SHIPPED_IDMS + SHIPPED_GENERATORS
+    expected = {f"{n}{ext}" for n in SHIPPED_WORLD_MODELS + SHIPPED_IDMS + SHIPPED_GENERATORS + SHIPPED_CAMERA_MODELS
                 for ext in (".pt", ".json")}
     expected |= {f"{n.replace('_wm', '_probe')}.pt" for n in SHIPPED_WORLD_MODELS}
     assert listed == expected
@@ -134,3 +135,33 @@ def test_shipped_video_generator_matches_its_manifest_and_draws_the_scene(name):
         nearer = np.minimum(np.abs(middle - start.astype(np.int16)).mean((1, 2, 3)),
                             np.abs(middle - goal.astype(np.int16)).mean((1, 2, 3)))
         assert nearer.mean() < 25, (task.task_id, nearer.round(1))
+
+
+@pytest.mark.parametrize("name", SHIPPED_CAMERA_MODELS)
+def test_shipped_camera_model_reads_other_looks_as_the_own_one(name):
+    """The appearance-adapted model encodes fresh frames drawn in the validation look and a held-out one about where
+    the shipped model encodes them in its own look (its manifest's figures), and keeps the own look, where the
+    shipped model alone does not read the other looks."""
+    from gvpwm_ros.envs.pusht import render_pusht
+    from gvpwm_ros.envs.pusht_looks import LOOKS
+
+    torch.set_num_threads(1)
+    manifest = json.loads((CKPT / f"{name}.json").read_text())
+    path = CKPT / manifest["checkpoint"]
+    assert hashlib.sha256(path.read_bytes()).hexdigest() == manifest["sha256"] and path.stat().st_size <= 20 * 2**20
+    adapted, _ = load_checkpoint(path)
+    own, _ = load_checkpoint(CKPT / "pusht_wm.pt")
+    assert adapted.cfg.appearance_adapter > 0
+    states = np.concatenate([ep["state"][::3] for ep in fresh_expert_frames("pusht", episodes=2, steps=120)])
+    own_frames = np.stack([render_pusht(s, 64) for s in states])
+    with torch.no_grad():
+        target = own.encode_visual(torch.from_numpy(own_frames))
+
+        def error(model, look):
+            frames = np.stack([render_pusht(s, 64, look=LOOKS[look], goal_region=states[-1, 2:5]) for s in states])
+            return float((model.encode_visual(torch.from_numpy(frames)) - target).pow(2).mean())
+
+        assert error(adapted, "default") < 5e-4  # measured 8e-5 on the validation episodes
+        assert error(adapted, "studio") < 3e-3  # 5e-4
+        assert error(adapted, "night") < 1e-2  # 2e-3
+        assert error(own, "studio") > 1e-2  # 0.016: what the adapter is for
