@@ -168,7 +168,9 @@ def render_report(rows: list[dict], split: str = "val", pooled: list[dict] | Non
                 body.append([_display(method, preset)] + cells)
     out += [_table(["Variant", "oracle", "generated", "mb10", "none"], body), ""]
     out += _looks_table(rows)
-    variants = [r for r in rows if (r.get("tag") or "severity" in r) and not _in_looks_table(r, rows)]
+    in_looks = _look_groups(rows)  # their rows are in Table 5
+    variants = [r for r in rows if (r.get("tag") or "severity" in r) and (
+        r["env"], r["horizon"], r["method"], _preset(r), r["source"], r.get("tag", "")) not in in_looks]
     if variants:
         out += ["## Other runs (tagged variants, severities)", ""]
         body = [[r["env"], str(r["horizon"]), _display(r["method"], _preset(r)), r["source"],
@@ -214,11 +216,6 @@ def _look_groups(rows: list[dict]) -> dict[tuple, dict[str, dict]]:
         if key in keys and "severity" not in r:
             groups.setdefault(key, {})[r.get("look", "default")] = r
     return groups
-
-
-def _in_looks_table(row: dict, rows: list[dict]) -> bool:
-    key = (row["env"], row["horizon"], row["method"], _preset(row), row["source"], row.get("tag", ""))
-    return key in _look_groups(rows)
 
 
 def _looks_table(rows: list[dict]) -> list[str]:

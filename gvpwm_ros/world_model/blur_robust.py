@@ -155,8 +155,9 @@ class FrameWindows:
             # Own-look inputs are sharp or blurred (k >= 2); a drawn look is either (k >= 1).
             size = k if k is not None else 1 if sharp else int(rng.integers(1 if drawn else 2, max_window + 1))
             lo, hi = blur_window(i, size, length)
-            window = self.obs[start + lo : start + hi].astype(np.float64)
-            own.append(np.floor(window.mean(0) + 0.5).astype(np.uint8))  # rounded as motion_blur rounds
+            if drawn is None or with_own:
+                window = self.obs[start + lo : start + hi].astype(np.float64)
+                own.append(np.floor(window.mean(0) + 0.5).astype(np.uint8))  # rounded as motion_blur rounds
             inputs.append(own[-1] if drawn is None else self._render_window(rng, drawn, start + lo, start + hi))
             centres.append(start + i)
         if with_own:
