@@ -1,10 +1,11 @@
 #!/usr/bin/env python3
 """Ship a trained video generator: RUN/model.pt -> gvpwm_ros/checkpoints/<env>_videogen.pt, RUN/manifest.json beside it.
 
-    .venv/bin/python scripts/ship_generator.py --run runs/pusht_videogen
+    .venv/bin/python scripts/ship_generator.py --run runs/pusht_videogen [--half]
 
 The manifest keeps the run's commands, data, steps and time as `gvpwm video train` wrote them; only its checkpoint
-field names the shipped file. A run that did not finish, or whose model.pt is not the manifest's, is refused.
+field names the shipped file (and, with --half, its float16
+file's size and sha256; the run's own float32 file is `trained_sha256`). A run that did not finish, or whose model.pt is not the manifest's, is refused.
 """
 
 from __future__ import annotations
@@ -22,6 +23,8 @@ MAX_BYTES = 20 * 1024 * 1024
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--run", type=Path, required=True, help="a gvpwm video train run folder")
+    parser.add_argument("--half", action="store_true", help="store the weights in float16 (half the file; loaded "
+                        "as float32)")
     args = parser.parse_args()
     manifest = json.loads((args.run / "manifest.json").read_text())
     model = args.run / manifest["checkpoint"]
@@ -33,7 +36,17 @@ def main() -> None:
         raise SystemExit(f"{model} is {model.stat().st_size} bytes, over the {MAX_BYTES} limit")
     name = f"{manifest['config']['env']}_videogen"
     target = ROOT / "gvpwm_ros" / "checkpoints"
-    shutil.copyfile(model, target / f"{name}.pt")
+    out = target / f"{name}.pt"
+    if args.half:
+        from gvpwm_ros.video.generator.checkpoint import generator_train_info, load_generator, save_generator
+
+        save_generator(load_generator(model), out, train=generator_train_info(model), half=True)
+        manifest["trained_sha256"] = manifest["sha256"]
+        manifest["sha256"] = hashlib.sha256(out.read_bytes()).hexdigest()
+        manifest["size_bytes"] = out.stat().st_size
+        manifest["storage"] = "float16"
+    else:
+        shutil.copyfile(model, out)
     manifest["checkpoint"] = f"{name}.pt"
     (target / f"{name}.json").write_text(json.dumps(manifest, indent=1) + "\n")
     print(f"shipped {target / name}.pt and .json")

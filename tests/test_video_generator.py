@@ -71,6 +71,19 @@ def test_default_model_fits_the_shipping_limit():
     assert 4e6 < model.num_parameters() * 4 <= checkpoint.MAX_BYTES, model.num_parameters()
 
 
+def test_residual_generator_predicts_the_change_from_the_start():
+    """With residual, a UNet that outputs nothing gives o_0 in every in-between frame; other targets are refused."""
+    torch.manual_seed(0)
+    model = FirstLastFrameUNet(VideoGenConfig(**TINY, residual=True))
+    for p in model.unet.conv_out.parameters():
+        torch.nn.init.zeros_(p)
+    start, goal = torch.rand(2, 3, 64, 64) * 2 - 1, torch.rand(2, 3, 64, 64) * 2 - 1
+    out = model(torch.randn(2, 4, 3, 64, 64), torch.tensor([10, 900]), start, goal, torch.tensor([125.0, 250.0]))
+    assert torch.equal(out, start.unsqueeze(1).expand_as(out))
+    with pytest.raises(ValueError, match="residual needs prediction_type 'sample'"):
+        VideoGenConfig(**TINY, residual=True, prediction_type="v_prediction")
+
+
 def test_clips_span_their_horizon_inside_one_episode(demo_dir):
     data = load_demos(str(demo_dir), "pusht")
     clips = Clips(data, frames=6, frameskip=5, horizons=(2, 12))
@@ -151,6 +164,20 @@ def test_generation_keeps_the_ends_and_is_deterministic_for_a_seed(tiny_ckpt, ta
         assert np.array_equal(frames[0], start) and np.array_equal(frames[-1], goal)
     with pytest.raises(ValueError, match="generator's resolution"):
         pipe(start[:32, :32], goal, 25)
+
+
+def test_float16_storage_halves_the_file_and_plans_within_a_grey_level(tiny_ckpt, task, tmp_path):
+    from gvpwm_ros.video.generator.checkpoint import generator_train_info
+
+    half = save_generator(load_generator(tiny_ckpt), tmp_path / "half.pt", train={"steps": 7}, half=True)
+    assert half.stat().st_size < 0.7 * Path(tiny_ckpt).stat().st_size  # the keys weigh in a tiny model
+    assert generator_train_info(half) == {"steps": 7}
+    model = load_generator(half)
+    assert all(p.dtype == torch.float32 for p in model.parameters())
+    start, goal = task.make_env(64).observe()["pixels"], task.goal_image(64)
+    a = FirstLastFramePipeline(load_generator(tiny_ckpt))(start, goal, 25, 5, seed=3, steps=4).astype(int)
+    b = FirstLastFramePipeline(model)(start, goal, 25, 5, seed=3, steps=4).astype(int)
+    assert np.abs(a - b).mean() < 1.0, np.abs(a - b).mean()
 
 
 def test_generated_source_uses_the_start_and_the_goal_only(tiny_ckpt, task):

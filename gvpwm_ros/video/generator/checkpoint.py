@@ -34,12 +34,21 @@ def generator_path(path: str | Path, env: str) -> Path:
     return resolved
 
 
-def save_generator(model: FirstLastFrameUNet, path: str | Path, train: dict | None = None) -> Path:
-    """Write the model's weights (for a trained model: its EMA weights) with its config and training record."""
+def save_generator(model: FirstLastFrameUNet, path: str | Path, train: dict | None = None,
+                   half: bool = False) -> Path:
+    """Write the model's weights (for a trained model: its EMA weights) with its config and training record.
+    `half`: store the weights in float16 (half the file; load_generator reads them into the float32 model)."""
+    state = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
+    if half:
+        state = {k: v.half() if v.is_floating_point() else v for k, v in state.items()}
     blob = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, "config": model.cfg.to_dict(),
-            "state_dict": {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()},
-            "train": dict(train or {})}
+            "state_dict": state, "train": dict(train or {}), "storage": "float16" if half else "float32"}
     return write_blob(blob, path)
+
+
+def generator_train_info(path: str | Path) -> dict:
+    """The training record a checkpoint carries (its `train` dict), e.g. to re-save it in float16."""
+    return dict(read_blob(Path(path), CHECKPOINT_FORMAT, CHECKPOINT_VERSION, "video generator").get("train", {}))
 
 
 def load_generator(path: str | Path) -> FirstLastFrameUNet:
@@ -48,7 +57,7 @@ def load_generator(path: str | Path) -> FirstLastFrameUNet:
     blob = read_blob(path, CHECKPOINT_FORMAT, CHECKPOINT_VERSION, "video generator")
     try:
         model = FirstLastFrameUNet(VideoGenConfig(**blob["config"]))
-        model.load_state_dict(blob["state_dict"])
+        model.load_state_dict(blob["state_dict"])  # float16 storage is copied into the float32 parameters
     except (KeyError, TypeError, RuntimeError, ValueError) as exc:
         raise ValueError(f"{path}: checkpoint does not match the video generator ({exc})") from exc
     return model.eval().requires_grad_(False)

@@ -36,6 +36,10 @@ class VideoGenConfig:
     channels through a first level of 32: trained so for 2,000 steps on Push-T, it could not (its v error stayed
     near 0.9 at low noise levels) and its samples kept the noise. The clean frames are smooth and mostly the
     scene of o_0 and o_g, which that width carries."""
+    residual: bool = False
+    """Add o_0 to the UNet's output (with sample prediction): the network predicts how each in-between frame
+    differs from the start, so the scene that does not move (the Wall's walls, the table) need not pass through
+    its narrow first level. The shipped Wall generator uses it; the Push-T one predates it."""
     train_timesteps: int = 1000
     """Steps of the training noise schedule (DDPM)."""
     beta_schedule: str = "squaredcos_cap_v2"
@@ -56,6 +60,8 @@ class VideoGenConfig:
                              f"({len(self.channels)} UNet levels)")
         if self.prediction_type not in PREDICTION_TYPES:
             raise ValueError(f"prediction_type must be one of {PREDICTION_TYPES}, got {self.prediction_type!r}")
+        if self.residual and self.prediction_type != "sample":
+            raise ValueError("residual needs prediction_type 'sample': it adds o_0 to a predicted clean frame")
         if self.layers_per_block < 1 or self.train_timesteps < 2:
             raise ValueError("layers_per_block must be >= 1 and train_timesteps >= 2")
 

@@ -7,6 +7,7 @@ both ends at every denoising step and outputs only the frames between them, so a
 o_0 and o_g exactly. The plan's span (T x frameskip env steps) enters as the UNet's class embedding of type
 "timestep": the same sinusoidal projection and MLP as the noise level, summed with it, so any horizon between the
 trained ones is a valid input (T = 25, 50 and 80 ask for slower or faster motion through the same frame count).
+With `residual`, the output is added to o_0: the UNet predicts only what changes from the start.
 """
 
 from __future__ import annotations
@@ -54,8 +55,8 @@ class FirstLastFrameUNet(nn.Module):
         -> (B, F - 2, 3, R, R)."""
         b, n = noisy.shape[:2]
         x = torch.cat([noisy.reshape(b, n * 3, *noisy.shape[-2:]), start, goal], dim=1)
-        out = self.unet(x, timestep, class_labels=span.to(x.dtype), return_dict=False)[0]
-        return out.reshape(noisy.shape)
+        out = self.unet(x, timestep, class_labels=span.to(x.dtype), return_dict=False)[0].reshape(noisy.shape)
+        return out + start.unsqueeze(1) if self.cfg.residual else out
 
     def num_parameters(self) -> int:
         return sum(p.numel() for p in self.parameters())
