@@ -23,7 +23,7 @@ def fresh_expert_frames(env: str, episodes: int = 4, steps: int = 150) -> list[d
 
 SHIPPED_WORLD_MODELS = ["pusht_wm", "wall_wm"]
 SHIPPED_IDMS = ["pusht_idm", "wall_idm"]
-SHIPPED_GENERATORS = ["pusht_videogen"]
+SHIPPED_GENERATORS = ["pusht_videogen", "wall_videogen"]
 SHIPPED_CAMERA_MODELS = ["pusht_wm_anylook"]  # Push-T through other cameras' looks (docs/models.md)
 
 
