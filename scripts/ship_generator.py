@@ -4,8 +4,8 @@
     .venv/bin/python scripts/ship_generator.py --run runs/pusht_videogen [--half]
 
 The manifest keeps the run's commands, data, steps and time as `gvpwm video train` wrote them; only its checkpoint
-field names the shipped file (and, with --half, its float16
-file's size and sha256; the run's own float32 file is `trained_sha256`). A run that did not finish, or whose model.pt is not the manifest's, is refused.
+field names the shipped file (and, with --half, its float16 file's size and sha256; the run's own float32 file is
+then `trained_sha256`). A run that did not finish, or whose model.pt is not the manifest's, is refused.
 """
 
 from __future__ import annotations
