@@ -8,6 +8,7 @@ shipped checkpoint is not needed): what is checked is the plumbing, not the plan
 
 from __future__ import annotations
 
+import contextlib
 import subprocess
 import sys
 import time
@@ -21,6 +22,8 @@ import yaml
 from gvpwm_ros.ros.graph import TOPICS
 from gvpwm_ros.ros.harness import (HORIZON, OVERRIDES, REPO, Participant, graph_params, make_assets,  # noqa: F401
                                    start_node, stop_node)  # REPO, start_node: for the other test modules
+
+from test_video_generator import tiny_ckpt  # noqa: F401 (a fixture: a tiny random video generator)
 
 GVPWM = [sys.executable, "-c", "import sys; from gvpwm_ros.cli import main; sys.exit(main())"]  # the gvpwm command
 
@@ -198,6 +201,49 @@ def test_a_camera_publisher_without_sim_node_drives_the_planner(assets, ros_env,
         assert steps == list(range(HORIZON)), steps
         assert all(m.task_id == task.task_id and m.num_actions == k for m in probe.received["action"])
         assert [m.task_id for m in probe.received["video_plan"]][-1] == task.task_id
+    finally:
+        codes = [stop(p) for p in processes]
+    assert codes == [0, 0]
+
+
+def test_a_camera_task_gets_a_generated_plan_from_its_first_frame(assets, ros_env, tmp_path, probe, tiny_ckpt):
+    """A camera's own task: an id in no task set and no start_state. video_node (source generated) waits for the
+    task's first frame, generates the plan from it and the goal image, and planner_node answers every frame."""
+    from gvpwm_ros.data.tasks import load_taskset
+    from gvpwm_ros.ros import convert
+
+    params = node_params(assets, video_node={"source": "generated", "generator": tiny_ckpt, "taskset_dir": ""})
+    processes = [start_node(n, params[n], ros_env, tmp_path / f"{n}.log") for n in ("planner_node", "video_node")]
+    try:
+        task = load_taskset("pusht", HORIZON, assets[0])[0][0]
+        frames, states = task.replay(64)
+        camera = frames[0].copy()
+        camera[:4] = 200  # a frame the project's renderer would not draw from any state
+        probe.listen("action", "video_plan")
+        data = convert.TaskData("camera_7", "pusht", HORIZON, task.frameskip, task.goal_image(64))
+        probe.advertise("task", type(convert.task_to_msg(data)))
+        probe.advertise("observation", type(convert.image_to_msg(camera)))
+        _wait_matched(probe, "task", 2, processes)
+        _wait_matched(probe, "observation", 2, processes)  # the planner's and video_node's subscriptions
+        probe.publish("task", convert.task_to_msg(data, probe.now()))
+        k = task.frameskip
+        for step in range(HORIZON):
+            stamp, state = probe.now(), states[step * k]
+            proprio = np.array([state[0], state[1], state[5], state[6]], dtype=np.float32)  # Push-T observe()
+            image = camera if step == 0 else frames[step * k]
+            answered = lambda: any(m.observation_stamp == stamp for m in probe.received["action"])  # noqa: E731
+            for _ in range(20):  # like lockstep sim_node: the frame again until answered (the plan takes a while)
+                probe.publish("observation", convert.image_to_msg(image, stamp))
+                probe.publish("proprio", convert.proprio_to_msg(proprio, "camera_7", step, stamp))
+                with contextlib.suppress(TimeoutError):
+                    probe.spin_until(answered, 3, f"the action answering frame {step}", processes)
+                if answered():
+                    break
+            assert answered(), f"frame {step} went unanswered"
+        plans = [convert.msg_to_video_plan(m, expected_size=64) for m in probe.received["video_plan"]]
+        assert len(plans) == 1 and plans[0][2:] == ("generated", "camera_7")
+        assert np.array_equal(plans[0][0][0], camera) and np.array_equal(plans[0][0][-1], task.goal_image(64))
+        assert [m.step_index for m in probe.received["action"]] == list(range(HORIZON))
     finally:
         codes = [stop(p) for p in processes]
     assert codes == [0, 0]

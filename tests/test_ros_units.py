@@ -300,7 +300,8 @@ def test_tasks_from_a_seed_are_found_again_by_their_id():
 
 def test_launch_makes_sim_and_planner_wait_for_the_recorder(tmp_path):
     """With a recorder, sim_node waits for 2 observation subscribers and planner_node answers only once its action
-    topic has the sim's and the recorder's subscriptions (else a bag can miss the first commands)."""
+    topic has the sim's and the recorder's subscriptions (else a bag can miss the first commands). A video_node
+    that generates from the first observation is one more observation subscriber."""
     from gvpwm_ros.ros.launch import Launch
 
     import yaml
@@ -314,6 +315,9 @@ def test_launch_makes_sim_and_planner_wait_for_the_recorder(tmp_path):
     recorded = waits(f"launch:\n  record: {tmp_path / 'bag'}\nnodes:\n  sim_node: {{}}\n  planner_node: {{}}\n")
     assert recorded["sim_node"] == 2 and recorded["planner_node"] == 2
     assert waits("nodes:\n  planner_node: {}\n")["planner_node"] == 0
+    generated = "nodes:\n  sim_node: {}\n  video_node: {source: generated%s}\n  planner_node: {}\n"
+    assert waits(generated % "")["sim_node"] == 2  # video_node waits for the first observation too
+    assert waits(generated % ", start_image: start_state")["sim_node"] == 1
 
 
 def test_recover_history_rebuilds_each_steps_history_as_the_planner_had_it():

@@ -255,29 +255,38 @@ def test_pregenerated_file_and_generated_source_make_the_same_plan(tiny_ckpt, ta
     assert np.abs(from_file.astype(int) - online.astype(int)).max() <= 1  # the same frames, aligned in one or two
 
 
-def test_video_node_generates_from_the_task_message_alone(tiny_ckpt, task, ros_env, monkeypatch, tmp_path):
-    """A Task id that is in no task set (a simulator's own task): the plan comes from the start state rendered and
-    the goal image; a Task without a start state is rejected. A folder of pre-generated plans serves as video_file."""
-    from gvpwm_ros.video.generator.pregenerate import pregenerate
-
+def _video_node(module_name: str, ros_env, monkeypatch):
+    """video_node/video_node.py imported as a module, and an rclpy context on the test's own domain."""
     import importlib.util
 
     import rclpy
+
+    for key in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_LOG_DIR"):
+        monkeypatch.setenv(key, ros_env[key])
+    path = Path(__file__).resolve().parents[1] / "video_node" / "video_node.py"
+    spec = importlib.util.spec_from_file_location(module_name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=int(ros_env["ROS_DOMAIN_ID"]))
+    return module, context
+
+
+def test_video_node_generates_from_the_task_message_alone(tiny_ckpt, task, ros_env, monkeypatch, tmp_path):
+    """A Task id that is in no task set (a simulator's own task): the plan comes from the start state rendered and
+    the goal image; with start_image start_state a Task without a start state is rejected. A folder of
+    pre-generated plans serves as video_file."""
+    from gvpwm_ros.video.generator.pregenerate import pregenerate
+
     from builtin_interfaces.msg import Time
     from rclpy.parameter import Parameter
 
     from gvpwm_ros.ros import convert
 
-    for key in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_LOG_DIR"):
-        monkeypatch.setenv(key, ros_env[key])
-    path = Path(__file__).resolve().parents[1] / "video_node" / "video_node.py"
-    spec = importlib.util.spec_from_file_location("_video_node_under_test", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=int(ros_env["ROS_DOMAIN_ID"]))
+    module, context = _video_node("_video_node_under_test", ros_env, monkeypatch)
     node = module.VideoNode(context=context, parameter_overrides=[
-        Parameter("source", value="generated"), Parameter("generator", value=tiny_ckpt), Parameter("seed", value=4)])
+        Parameter("source", value="generated"), Parameter("generator", value=tiny_ckpt), Parameter("seed", value=4),
+        Parameter("start_image", value="start_state")])
     try:
         goal = task.goal_image(64)
         own = convert.TaskData("my_sim_task_7", "pusht", 25, 5, goal, task.start_state)
@@ -298,6 +307,57 @@ def test_video_node_generates_from_the_task_message_alone(tiny_ckpt, task, ros_e
                 files.make_plan(own)
         finally:
             files.destroy_node()
+    finally:
+        node.destroy_node()
+        context.try_shutdown()
+
+
+def test_video_node_generates_from_the_first_observation(tiny_ckpt, task, ros_env, monkeypatch):
+    """A Task without a start state (a camera's task): the plan waits for the task's first observation (image and
+    proprio paired by stamp), starts from exactly that image, and is published once. An observation that came
+    before its Task is used; one stamped before the Task (an earlier episode's) is not; a wrong-size image is a
+    counted rejection."""
+    from builtin_interfaces.msg import Time
+    from rclpy.parameter import Parameter
+
+    from gvpwm_ros.ros import convert, diagnostics
+
+    module, context = _video_node("_video_node_first_observation", ros_env, monkeypatch)
+    node = module.VideoNode(context=context, parameter_overrides=[
+        Parameter("source", value="generated"), Parameter("generator", value=tiny_ckpt), Parameter("seed", value=4)])
+    published = []
+    node.plan_pub.publish = published.append  # what would go out on video_plan
+    goal = task.goal_image(64)
+    camera = task.make_env(64).observe()["pixels"].copy()
+    camera[:6] = 40  # not what the project's renderer would draw from any state: a camera's own frame
+
+    def observe(task_id: str, sec: int, pixels: np.ndarray = camera) -> None:
+        node.on_image(convert.image_to_msg(pixels, Time(sec=sec)))
+        node.on_proprio(convert.proprio_to_msg(np.zeros(4), task_id, 0, Time(sec=sec)))
+
+    def issue(task_id: str, sec: int) -> None:
+        node.on_task(convert.task_to_msg(convert.TaskData(task_id, "pusht", 25, 5, goal), Time(sec=sec)))
+
+    try:
+        issue("camera_task", 10)
+        assert not published and node.rejections.count == 0
+        report = node.report()
+        assert report.level == diagnostics.WARN and "first observation of task camera_task" in report.message
+        observe("someone_else", 11)  # another task's observation: still waiting
+        node.on_image(convert.image_to_msg(np.zeros((32, 32, 3), np.uint8), Time(sec=11)))
+        assert not published and node.rejections.count == 1 and "64x64" in node.rejections.last
+        observe("camera_task", 12)
+        assert len(published) == 1 and node.served and node.pending is None
+        frames, stride, source, task_id = convert.msg_to_video_plan(published[0], expected_size=64)
+        assert (task_id, stride, source, len(frames)) == ("camera_task", 5, "generated", 26)
+        assert np.array_equal(frames[0], camera) and np.array_equal(frames[-1], goal)
+        observe("camera_task", 13)  # later observations of the same episode: no second plan
+        assert len(published) == 1
+        issue("camera_task", 14)  # the same task again, a new episode: its own first observation, not step 13's
+        assert len(published) == 1 and node.pending is not None
+        observe("early", 21)  # an observation before its Task: used when the Task comes
+        issue("early", 20)
+        assert len(published) == 2 and convert.msg_to_video_plan(published[1])[3] == "early"
     finally:
         node.destroy_node()
         context.try_shutdown()

@@ -117,6 +117,8 @@ class VideoHealth(InputHealth):
     """The latest task received ("" none)."""
     served: bool = False
     """Whether the latest task got its plan."""
+    waiting_for_observation: bool = False
+    """The latest task's plan waits for its first observation (source generated)."""
     plans: int = 0
     last_plan_s: float = 0.0
     """Seconds the latest plan took to make."""
@@ -126,6 +128,8 @@ def video_report(h: VideoHealth) -> Report:
     conditions: list[tuple[int, str]] = []
     if not h.task_id:
         conditions.append((WARN, "waiting for a task"))
+    elif h.waiting_for_observation:
+        conditions.append((WARN, f"waiting for the first observation of task {h.task_id}"))
     elif not h.served:
         conditions.append((ERROR, f"no video plan for task {h.task_id}: {h.last_rejection}"))
     _recent(conditions, h.rejected, h.rejection_age_s, "rejected task(s)", h.last_rejection)

@@ -16,7 +16,8 @@ Configuration (gvpwm_ros/configs/*.yaml are the shipped ones)::
 
 Every parameter is checked against the node's table (gvpwm_ros.ros.node_params) before anything starts.
 Unless the configuration sets it, sim_node's wait_for_subscribers is the number of observation subscribers
-started here (planner_node, the recorder), so the first observation reaches them all; planner_node's realtime
+started here (planner_node, the recorder, a video_node that generates from the first observation), so the first
+observation reaches them all; planner_node's realtime
 (its diagnostics' solve deadline) follows sim_node's mode. Any node may set rclpy's use_sim_time.
 Children get LOCALHOST discovery, the domain id, a log dir, and die with the launcher (PR_SET_PDEATHSIG) even
 if it is killed. Their output is printed line by line, prefixed ``[name]``. The graph stops when any node exits
@@ -47,6 +48,12 @@ REPO = Path(__file__).resolve().parents[2]
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
 LAUNCH_KEYS = {"domain_id": 0, "namespace": "", "record": "", "stop_grace_s": 5.0, "discovery": "LOCALHOST",
                "static_peers": ""}
+
+
+def watches_observations(video_params: dict) -> bool:
+    """Whether a video_node with these parameters subscribes to observation: source generated, unless its
+    start_image is start_state (video_node/video_node.py)."""
+    return video_params.get("source") == "generated" and video_params.get("start_image", "auto") != "start_state"
 
 
 @dataclass
@@ -196,8 +203,10 @@ class Launch:
         """(name, command line) of each process, in start order: the recorder first."""
         plan = [(name, dict(params)) for name, params in self.config.nodes.items()]
         sim = next((params for name, params in plan if name == "sim_node"), None)
-        if sim is not None and "wait_for_subscribers" not in sim:  # the planner's and the recorder's subscriptions
-            sim["wait_for_subscribers"] = int("planner_node" in self.config.nodes) + int(bool(self.config.record))
+        video = self.config.nodes.get("video_node")
+        if sim is not None and "wait_for_subscribers" not in sim:  # the planner's, the recorder's, video_node's
+            sim["wait_for_subscribers"] = (int("planner_node" in self.config.nodes) + int(bool(self.config.record))
+                                           + int(video is not None and watches_observations(video)))
         planner = next((params for name, params in plan if name == "planner_node"), None)
         if planner is not None and "wait_for_subscribers" not in planner:  # the sim's and the recorder's
             planner["wait_for_subscribers"] = int(sim is not None) + int(bool(self.config.record))

@@ -46,9 +46,13 @@ VIDEO_NODE = (
           "the task's id is used"),
     Param("generator", "", "source generated: the video generator checkpoint (.pt); empty: the shipped "
           "gvpwm_ros/checkpoints/<env>_videogen.pt"),
+    Param("start_image", "auto", "source generated: where the plan's first frame o_0 comes from: observation (the "
+          "task's first image on observation, paired by stamp with a proprio naming the task: any simulator or "
+          "camera), start_state (the Task's start_state rendered through this project's env, in look) or auto "
+          "(start_state if the Task has one, else observation)"),
     Param("resolution", 64, "side of the published frames, pixels (the observation size)"),
     Param("look", "default", "the camera look the replayed sources (oracle, mb3, mb5, mb10) and the generated "
-          "source's start image are drawn in: sim_node's look"),
+          "source's rendered start image (start_image start_state) are drawn in: sim_node's look"),
     Param("taskset_dir", "", "folder of task set files to find tasks in; empty: the shipped sets"),
     Param("split", "val", "shipped task set split to find tasks in (val or test); a task in neither is re-made "
           "from the seed in its id"),
