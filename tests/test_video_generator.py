@@ -358,6 +358,20 @@ def test_video_node_generates_from_the_first_observation(tiny_ckpt, task, ros_en
         observe("early", 21)  # an observation before its Task: used when the Task comes
         issue("early", 20)
         assert len(published) == 2 and convert.msg_to_video_plan(published[1])[3] == "early"
+
+        rng = np.random.default_rng(0)  # hostile observations while a task waits: bounded, counted, no plan
+        issue("waiting", 100)
+        rejected = node.rejections.count
+        for i in range(300):
+            stamp = Time(sec=int(rng.integers(0, 2 ** 31)), nanosec=int(rng.integers(0, 10 ** 9)))
+            side = int(rng.choice([64, 63, 1]))
+            node.on_image(convert.image_to_msg(rng.integers(0, 256, (side, side, 3), dtype=np.uint8), stamp))
+            task_id = "x" * int(rng.choice([3, 5000])) if i % 3 else "waiting"
+            node.on_proprio(convert.proprio_to_msg(np.zeros(4), task_id, 0, Time(sec=stamp.sec - 200)))
+        assert len(node.pairs.halves) <= 8 and len(node.firsts.recent) <= 8
+        assert node.rejections.count > rejected and len(published) == 2 and node.pending is not None
+        observe("waiting", 101)
+        assert len(published) == 3 and np.array_equal(convert.msg_to_video_plan(published[2])[0][0], camera)
     finally:
         node.destroy_node()
         context.try_shutdown()
