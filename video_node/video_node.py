@@ -118,12 +118,9 @@ class VideoNode(Node):
         if pair is None:
             return
         self.firsts.add(stamp, pair["proprio"], pair["image"])
-        if self.pending is not None and self.pending[1].task_id == pair["proprio"]:
-            episode, task = self.pending
-            start = self.firsts.first(task.task_id, episode[1])
-            if start is not None:
-                self.pending = None
-                self.serve(episode, task, start)
+        if self.pending is not None and self.pending[1].task_id == pair["proprio"] and stamp >= self.pending[0][1]:
+            (episode, task), self.pending = self.pending, None  # none before this one matched: it is the first
+            self.serve(episode, task, pair["image"])
 
     def serve(self, episode: tuple[str, int], task: convert.TaskData, start=None) -> None:
         """Make the task's plan (from `start`, its first observation, where given) and publish it latched."""

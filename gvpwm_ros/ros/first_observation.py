@@ -28,6 +28,3 @@ class FirstObservations:
         """The pixels of `task_id`'s earliest observation stamped at or after `task_stamp_ns`; None if none came."""
         matches = [(stamp, pixels) for stamp, tid, pixels in self.recent if tid == task_id and stamp >= task_stamp_ns]
         return min(matches, key=lambda match: match[0])[1] if matches else None
-
-    def clear(self) -> None:
-        self.recent.clear()
