@@ -14,6 +14,7 @@ import sys
 import time
 
 import rclpy
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException
 
 from gvpwm_ros.ros import qos
@@ -44,6 +45,9 @@ def main() -> int:
             rclpy.spin_once(node, timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RCLError:  # SIGINT's handler shut the context down under a timer's publish: stopped, as asked
+        if rclpy.ok():
+            raise
     finally:
         try_shutdown()
     return 0
