@@ -130,6 +130,31 @@ def test_windows_in_a_look_are_the_stored_states_redrawn(setup):
     assert x.shape == (100, 32, 32, 3)
 
 
+def test_a_future_goal_region_is_where_the_block_goes_later_in_the_episode(setup):
+    import dataclasses
+
+    from gvpwm_ros.envs.pusht import render_pusht
+    from gvpwm_ros.envs.pusht_looks import LOOKS
+    from gvpwm_ros.world_model.blur_robust import FUTURE_GOAL_STEPS
+
+    windows = FrameWindows([str(setup / "train")], episodes=2)
+    start, length = int(windows.starts[0]), int(windows.lengths[0])
+    rng = np.random.default_rng(0)
+    for i in (0, length // 2, length - 1):
+        pose = windows.future_block_pose(rng, start, length, i)
+        later = windows.states[start + i : start + min(length, i + FUTURE_GOAL_STEPS + 1), 2:5]
+        assert any(np.array_equal(pose, p) for p in later)
+    assert np.array_equal(windows.future_block_pose(rng, start, length, length - 1), windows.states[start + length - 1, 2:5])
+    look = dataclasses.replace(LOOKS["workshop"], blur_sigma=0.0, noise_std=0.0)  # a filled goal region
+    x, centres = windows.sample(np.random.default_rng(1), 12, 12, 0.0, k=1, look=look, future_goal_fraction=1.0)
+    for frame, c in zip(x, centres):
+        e = int(np.searchsorted(windows.starts, c, side="right")) - 1
+        end = int(windows.starts[e] + windows.lengths[e])
+        candidates = [render_pusht(windows.states[c], 32, look=look, goal_region=windows.states[j, 2:5])
+                      for j in range(c, min(end, c + FUTURE_GOAL_STEPS + 1))]
+        assert any(np.array_equal(frame, drawn) for drawn in candidates)  # a future pose of the same episode
+
+
 def test_distill_with_looks_brings_another_cameras_latents_to_the_own_looks(setup):
     cfg = BlurDistillConfig(checkpoint=str(setup / "teacher.pt"), data=[str(setup / "train")],
                             val=str(setup / "train"), out=str(setup / "run_looks"), minutes=5.0, max_steps=150,
@@ -200,3 +225,31 @@ def test_an_adapter_learns_to_redraw_another_look_and_leaves_the_encoder(setup):
     trunk = {k: v for k, v in student.encoder.state_dict().items() if not k.startswith("adapter.")}
     for k, v in teacher.encoder.state_dict().items():
         assert torch.equal(trunk[k], v)  # only the adapter learned
+
+
+def test_a_run_goes_on_from_a_previous_adapter_and_refuses_a_mismatched_one(setup, tmp_path):
+    def run(out: str, lr: float = 5e-3, **kw) -> tuple[WorldModel, dict]:
+        cfg = BlurDistillConfig(checkpoint=str(setup / "teacher.pt"), data=[str(setup / "train")],
+                                val=str(setup / "train"), out=str(tmp_path / out), minutes=5.0, lr=lr, batch=8,
+                                val_windows=20, eval_every=1000, look_fraction=1.0, **kw)
+        return load_checkpoint(distill(cfg))
+
+    first, _ = run("first", adapter=8, max_steps=20)
+    fresh, _ = run("fresh", adapter=8, max_steps=1, lr=1e-12)  # one step that moves nothing: a new adapter
+    again, meta = run("again", adapter=8, max_steps=1, lr=1e-12, init=str(tmp_path / "first" / "model.pt"))
+    assert meta["blur_distill"]["config"]["init"].endswith("first/model.pt")
+    x = torch.from_numpy(FrameWindows([str(setup / "train")], episodes=2).obs[:8])
+    with torch.no_grad():
+        z_first, z_fresh, z_again = (m.encode_visual(x) for m in (first, fresh, again))
+    assert torch.allclose(z_again, z_first, atol=1e-5)  # it started where the first run ended
+    assert not torch.allclose(z_fresh, z_first, atol=1e-3)
+    with pytest.raises(ValueError, match="adapter of width 8, but this run trains one of width 4"):
+        run("wider", adapter=4, max_steps=1, init=str(tmp_path / "first" / "model.pt"))
+    with pytest.raises(ValueError, match="fine-tunes the encoder"):
+        run("encoder", max_steps=1, init=str(tmp_path / "first" / "model.pt"))
+    other = copy.deepcopy(first)
+    with torch.no_grad():
+        other.encoder.log_temperature.add_(1.0)  # the adapter now sits in front of another encoder
+    save_checkpoint(other, tmp_path / "other.pt", {"note": "other trunk"})
+    with pytest.raises(ValueError, match="another encoder"):
+        run("other", adapter=8, max_steps=1, init=str(tmp_path / "other.pt"))

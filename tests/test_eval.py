@@ -233,7 +233,9 @@ def test_report_table5_puts_each_look_beside_the_own_one_and_keeps_looks_out_of_
     assert "| GVP-WM (oracle) | 0.90 |" in report.split("## Table 1")[1].split("## Table 2")[0]
     table5 = report.split("## Table 5")[1].split("\n\n")[2].splitlines()[2:]
     assert table5 == [
-        "| Push-T T=25 | GVP-WM | oracle | shipped | 0.90 (0.80 to 0.95) |  | 0.30 (0.20 to 0.35) [0.33] | "
+        "| Push-T T=25 | GVP-WM | oracle | shipped | 0.90 (0.80 to 0.95) | 0.30 (0.20 to 0.35) [0.33] | "
         "0.50 (0.40 to 0.55) [0.56] |",
-        "| Push-T T=25 | GVP-WM | oracle | anylook | 0.80 (0.70 to 0.85) |  | 0.72 (0.62 to 0.77) [0.90] |  |"]
+        "| Push-T T=25 | GVP-WM | oracle | anylook | 0.80 (0.70 to 0.85) | 0.72 (0.62 to 0.77) [0.90] |  |"]
+    header = report.split("## Table 5")[1].split("\n\n")[2].splitlines()[0]
+    assert "studio" not in header and "workshop" not in header  # a column only for a look that was run
     assert "## Other runs" not in report  # the tagged world model's runs are in Table 5, not among the variants

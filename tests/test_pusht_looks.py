@@ -64,7 +64,7 @@ def test_training_looks_vary_and_never_come_near_a_named_look():
 
 
 def test_unknown_looks_and_bad_colours_are_clear_errors():
-    with pytest.raises(ValueError, match="unknown look 'sepia': expected one of default, studio, lab, night"):
+    with pytest.raises(ValueError, match="unknown look 'sepia': expected one of default, studio, workshop, lab, night"):
         make("pusht", look="sepia")
     with pytest.raises(ValueError, match="Look.agent"):
         Look(agent=(0, 0, 300))

@@ -23,9 +23,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--look-fraction", type=float, default=0.0,
                         help="share of each batch drawn in random camera looks (Push-T): appearance robustness for "
                              "other cameras (default 0: blur only)")
+    parser.add_argument("--future-goal-fraction", type=float, default=0.0,
+                        help="share of drawn goal regions placed where the block is later in the same episode, as "
+                             "a task's goal is (default 0: the published goal or a random pose)")
     parser.add_argument("--adapter", type=int, default=0,
                         help="train an appearance adapter of this width in front of the frozen encoder instead of "
                              "fine-tuning it (world_model/appearance.py; default 0: fine-tune the encoder)")
+    parser.add_argument("--init", default="", metavar="MODEL",
+                        help="start from a previous run's model.pt of the same teacher (its adapter or fine-tuned "
+                             "encoder) with a fresh learning-rate schedule: a longer run in parts (default: the "
+                             "teacher)")
     parser.add_argument("--episodes", type=int, default=200, help="training episodes loaded (default 200)")
     parser.add_argument("--lr", type=float, default=3e-4, help="peak learning rate (default 3e-4)")
     parser.add_argument("--seed", type=int, default=0)
@@ -38,7 +45,8 @@ def main(args: argparse.Namespace) -> int:
     cfg = BlurDistillConfig(checkpoint=args.checkpoint, data=args.data, val=args.val, out=args.out,
                             minutes=args.minutes, max_steps=args.max_steps, max_window=args.max_window,
                             sharp_fraction=args.sharp_fraction, look_fraction=args.look_fraction,
-                            adapter=args.adapter,
+                            future_goal_fraction=args.future_goal_fraction,
+                            adapter=args.adapter, init=args.init,
                             episodes=args.episodes, lr=args.lr, seed=args.seed, threads=args.threads)
     ckpt = distill(cfg)
     print(f"checkpoint: {ckpt}")

@@ -40,7 +40,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="for --source generated: a folder from `gvpwm video generate` with the same seed and "
                         "generator, read instead of generating")
     r.add_argument("--look", default="default",
-                   help="Push-T camera look of observations, goal and plan (default, studio, lab, night; "
+                   help="Push-T camera look of observations, goal and plan (default, studio, workshop, lab, night; "
                         "gvpwm_ros/envs/pusht_looks.py): the same tasks through another camera")
     r.add_argument("--tag", default="", help="suffix naming a variant (kept out of the main tables)")
     r.add_argument("--workers", type=int, default=2, help="parallel episodes: processes, or Ray actors")

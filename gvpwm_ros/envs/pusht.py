@@ -51,7 +51,7 @@ class PushTConfig:
     """Compute the coverage reward at every step (about 0.3 ms); data collection turns it off."""
     look: str = "default"
     """How the camera draws the scene (envs/pusht_looks.py LOOKS): "default" is the renderer the world models were
-    trained on; "studio", "lab" and "night" are other cameras' looks, for testing appearance robustness."""
+    trained on; "studio", "workshop", "lab" and "night" are other cameras' looks, for testing appearance robustness."""
 
     def __post_init__(self) -> None:
         if not 8 <= self.resolution <= 1024:

@@ -3,9 +3,10 @@
 A world model whose encoder has only seen one renderer fails on another (a real camera always looks different).
 A `Look` says how a state is drawn: the colours of background, walls, block and agent, the wall line width, an
 agent outline (a second tone), a goal region drawn into the scene, and the camera's blur and noise. `LOOKS` names
-the project's own renderer ("default", pixel-identical to what the world models were trained on) and three
-others that training never draws: "studio" (used for validation while distilling and for choices on the val
-split) and "lab" and "night" (held out for reporting). `training_look` draws the random looks an appearance-robust
+the project's own renderer ("default", pixel-identical to what the world models were trained on) and four
+others that training never draws: "studio" and "workshop" (used for validation while distilling and for choices
+on the val split; workshop draws a filled goal region, studio none) and "lab" and "night" (held out for
+reporting). `training_look` draws the random looks an appearance-robust
 encoder is distilled on (world_model/blur_robust.py); it rejects any look near a named one, so those stay unseen.
 """
 
@@ -57,6 +58,8 @@ LOOKS: dict[str, Look] = {
     "default": Look(),
     "studio": Look(background=(236, 226, 200), wall=(120, 100, 80), block=(60, 60, 72), agent=(232, 120, 30),
                    wall_width=2.0, blur_sigma=0.5, noise_std=3.0),
+    "workshop": Look(background=(60, 84, 62), wall=(235, 235, 235), block=(214, 72, 58), agent=(250, 212, 48),
+                     wall_width=1.2, goal=(110, 150, 215), blur_sigma=0.4, noise_std=4.0),
     "lab": Look(background=(150, 150, 150), wall=(20, 20, 20), block=(40, 112, 60), agent=(205, 40, 40),
                 wall_width=1.5, agent_outline=(255, 255, 255), outline_width=4.0, goal=(240, 230, 140),
                 blur_sigma=0.7, noise_std=5.0),
@@ -64,7 +67,7 @@ LOOKS: dict[str, Look] = {
                   goal=(200, 60, 200), goal_filled=False, noise_std=6.0),
 }
 """Named looks: "default" is the project's renderer; the others are never drawn in training (`training_look`)."""
-VALIDATION_LOOKS = ("studio",)
+VALIDATION_LOOKS = ("studio", "workshop")
 """Looks for choices (distillation's validation, the val task split); "lab" and "night" are for reporting only."""
 HELD_OUT_LOOKS = ("lab", "night")
 _NEAR = 100.0  # RGB distance under which a training colour counts as a named look's

@@ -202,7 +202,7 @@ def render_report(rows: list[dict], split: str = "val", pooled: list[dict] | Non
     return "\n".join(out)
 
 
-LOOK_ORDER = ("default", "studio", "lab", "night")  # gvpwm_ros/envs/pusht_looks.py
+LOOK_ORDER = ("default", "studio", "workshop", "lab", "night")  # gvpwm_ros/envs/pusht_looks.py
 
 
 def _look_groups(rows: list[dict]) -> dict[tuple, dict[str, dict]]:
@@ -220,19 +220,20 @@ def _look_groups(rows: list[dict]) -> dict[tuple, dict[str, dict]]:
 
 def _looks_table(rows: list[dict]) -> list[str]:
     """Table 5: one configuration per row, its success in each camera look (envs/pusht_looks.py) with the 95 %
-    interval, and each other look's success as a share of the own look's."""
+    interval, and each other look's success as a share of the own look's; a column for each look run."""
     groups = _look_groups(rows)
     if not groups:
         return []
     out = ["## Table 5: another camera (the same tasks drawn in other looks)", "",
-           "Success per camera look (gvpwm_ros/envs/pusht_looks.py; studio is the look choices are made on, lab and "
-           "night are held out of training and choices), the 95 % interval and, in brackets, the share of the own "
+           "Success per camera look (gvpwm_ros/envs/pusht_looks.py; studio and workshop are the looks choices are made "
+           "on, lab and night are held out of training and choices), the 95 % interval and, in brackets, the share of the own "
            "(default) look's success. A tag names the world model (docs/models.md); untagged is the shipped one.", ""]
+    looks = [look for look in LOOK_ORDER if look == "default" or any(look in g for g in groups.values())]
     body = []
     for (env, horizon, method, preset, source, tag), by_look in sorted(groups.items(), key=lambda kv: str(kv[0])):
         own = by_look.get("default")
         cells = []
-        for look in LOOK_ORDER:
+        for look in looks:
             r = by_look.get(look)
             if r is None:
                 cells.append("")
@@ -244,7 +245,7 @@ def _looks_table(rows: list[dict]) -> list[str]:
             cells.append(cell)
         body.append([f"{'Push-T' if env == 'pusht' else 'Wall'} T={horizon}", _display(method, preset), source,
                      tag or "shipped"] + cells)
-    return out + [_table(["setting", "method", "source", "world model"] + list(LOOK_ORDER), body), ""]
+    return out + [_table(["setting", "method", "source", "world model"] + looks, body), ""]
 
 
 def seed_list(seeds: list[int]) -> str:

@@ -30,7 +30,8 @@ SIM_NODE = (
     Param("start_delay_s", 0.5, "seconds to wait before the first episode, after the subscribers are there: "
           "lets them match the other topics too"),
     Param("look", "default", "how the camera draws Push-T (gvpwm_ros/envs/pusht_looks.py): default (the renderer "
-          "the world models were trained on), or studio, lab, night: other cameras' looks, same physics and tasks"),
+          "the world models were trained on), or studio, workshop, lab, night: other cameras' looks, same physics and "
+          "tasks"),
     Param("real_time_factor", 1.0, "realtime: simulated seconds per wall-clock second"),
     Param("stale_steps", 1, "realtime: a command answering an observation more than this many model steps old "
           "is stale: dropped and counted"),

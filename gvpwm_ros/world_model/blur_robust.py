@@ -19,8 +19,10 @@ evaluation's 3, 5 and 10.
 Another camera (Push-T, `look_fraction` > 0): a share of every batch re-renders the window's stored states in a
 random look (envs/pusht_looks.py `training_look`: colours, wall widths, agent outline, goal region, camera blur and
 noise) before the temporal mean, and the target is still the teacher's latent of the own-look sharp frame, so the
-encoder learns to read poses, not colours. The named looks (studio, lab, night) are never drawn; "studio" gives the
-validation figures.
+encoder learns to read poses, not colours. A look's goal region can be placed where a task places it: where the
+block is later in the same episode (`future_goal_fraction`), so it overlaps the block as a real goal mark does.
+The named looks (studio, workshop, lab, night) are never drawn; "studio" and "workshop" give the validation
+figures.
 """
 
 from __future__ import annotations
@@ -46,6 +48,7 @@ from gvpwm_ros.world_model.model import WorldModel, load_checkpoint, save_checkp
 
 
 WARMUP = 50  # steps
+FUTURE_GOAL_STEPS = 80  # a future goal region is the block's pose up to this many env steps later (Push-T T=80)
 
 
 @dataclass
@@ -90,6 +93,12 @@ class BlurDistillConfig:
     """Window sizes the validation figures are reported at."""
     val_looks: tuple[str, ...] = field(default=VALIDATION_LOOKS)
     """Named looks the validation figures are reported in (sharp frames), when look_fraction > 0."""
+    future_goal_fraction: float = 0.0
+    """Share of drawn looks' goal regions placed where the block is later in the same episode, as a task's goal
+    is (the rest at the published goal or a random pose). 0: regions independent of the block."""
+    init: str = ""
+    """A previous run's model.pt of the same teacher to start from (its adapter, or its fine-tuned encoder), so a
+    run can go on where one ended with a fresh learning-rate schedule; "": start from the teacher."""
 
     def __post_init__(self) -> None:
         if not self.data:
@@ -98,6 +107,8 @@ class BlurDistillConfig:
             raise ValueError(f"BlurDistillConfig.max_window must be an int >= 2, got {self.max_window!r}")
         if not 0.0 <= self.sharp_fraction < 1.0:
             raise ValueError(f"BlurDistillConfig.sharp_fraction must be in [0, 1), got {self.sharp_fraction!r}")
+        if not 0.0 <= self.future_goal_fraction <= 1.0:
+            raise ValueError(f"BlurDistillConfig.future_goal_fraction must be in [0, 1], got {self.future_goal_fraction!r}")
         if not 0.0 <= self.look_fraction <= 1.0:
             raise ValueError(f"BlurDistillConfig.look_fraction must be in [0, 1], got {self.look_fraction!r}")
         for name in self.val_looks:
@@ -138,11 +149,13 @@ class FrameWindows:
 
     def sample(self, rng: np.random.Generator, n: int, max_window: int, sharp_fraction: float,
                k: int | None = None, look_fraction: float = 0.0, look: Look | None = None,
-               with_own: bool = False) -> tuple[np.ndarray, ...]:
+               with_own: bool = False, future_goal_fraction: float = 0.0) -> tuple[np.ndarray, ...]:
         """(n, R, R, 3) uint8 blurred inputs and (n,) indices of their centre frames (the teacher's targets);
         with_own, also (n, R, R, 3) each input's window in the own look (an appearance adapter's target).
         Sharp own-look frames make `sharp_fraction` of the batch; of the rest, `look_fraction` is drawn in random
-        looks (or every frame in `look`, if given), each with a random blur window (k, if given)."""
+        looks (or every frame in `look`, if given), each with a random blur window (k, if given). A look's goal
+        region sits, in `future_goal_fraction` of the frames, where the block is later in the same episode (as
+        a task's goal is placed), and otherwise at the published goal or a random pose, half and half."""
         episode = rng.integers(len(self.lengths), size=n)
         inputs, centres, own = [], [], []
         for e in episode:
@@ -158,17 +171,31 @@ class FrameWindows:
             if drawn is None or with_own:
                 window = self.obs[start + lo : start + hi].astype(np.float64)
                 own.append(np.floor(window.mean(0) + 0.5).astype(np.uint8))  # rounded as motion_blur rounds
-            inputs.append(own[-1] if drawn is None else self._render_window(rng, drawn, start + lo, start + hi))
+            if drawn is None:
+                inputs.append(own[-1])
+            else:
+                future = future_goal_fraction > 0 and rng.random() < future_goal_fraction
+                region = self.future_block_pose(rng, start, length, i) if future else None
+                inputs.append(self._render_window(rng, drawn, start + lo, start + hi, region))
             centres.append(start + i)
         if with_own:
             return np.stack(inputs), np.asarray(centres), np.stack(own)
         return np.stack(inputs), np.asarray(centres)
 
-    def _render_window(self, rng: np.random.Generator, look: Look, lo: int, hi: int) -> np.ndarray:
-        """The temporal mean of frames lo:hi re-drawn in `look` (camera blur and noise applied once, after it)."""
+    def future_block_pose(self, rng: np.random.Generator, start: int, length: int, i: int) -> np.ndarray:
+        """The block's pose 0 to FUTURE_GOAL_STEPS steps after frame i of the episode (clipped to its end): where
+        a task's goal region is drawn, near the block, overlapping it in short tasks and under it at the goal."""
+        j = min(length - 1, i + int(rng.integers(FUTURE_GOAL_STEPS + 1)))
+        return self.states[start + j, 2:5].astype(np.float64)
+
+    def _render_window(self, rng: np.random.Generator, look: Look, lo: int, hi: int,
+                       region: np.ndarray | None = None) -> np.ndarray:
+        """The temporal mean of frames lo:hi re-drawn in `look` (camera blur and noise applied once, after it),
+        its goal region (if the look draws one) at `region`, or at the published goal or a random pose."""
         resolution = self.obs.shape[1]
-        region = DEFAULT_GOAL_POSE if rng.random() < 0.5 else np.array(
-            [*rng.uniform(100, 400, size=2), rng.uniform(-np.pi, np.pi)])
+        if region is None:
+            region = DEFAULT_GOAL_POSE if rng.random() < 0.5 else np.array(
+                [*rng.uniform(100, 400, size=2), rng.uniform(-np.pi, np.pi)])
         scene = dataclasses.replace(look, blur_sigma=0.0, noise_std=0.0)
         frames = np.stack([render_pusht(s, resolution, look=scene, goal_region=region) for s in self.states[lo:hi]])
         mean = np.floor(frames.astype(np.float64).mean(0) + 0.5).astype(np.uint8)
@@ -222,6 +249,22 @@ def validate(student: torch.nn.Module, teacher: WorldModel, val: FrameWindows, c
     return out
 
 
+def _start_from(cfg: BlurDistillConfig, teacher: WorldModel) -> KeypointEncoder:
+    """The encoder of cfg.init, checked to be this run's kind (adapter width) on this teacher's frozen trunk."""
+    previous, _ = load_checkpoint(cfg.init)
+    encoder = previous.encoder
+    width = previous.cfg.appearance_adapter
+    if width != cfg.adapter:
+        raise ValueError(f"--init {cfg.init} has {'an adapter of width ' + str(width) if width else 'no adapter'}, "
+                         f"but this run {'trains one of width ' + str(cfg.adapter) if cfg.adapter else 'fine-tunes the encoder'}")
+    if cfg.adapter:  # the trunk behind the adapter must be the teacher's, or the adapter was fitted to another one
+        trunk = {k: v for k, v in encoder.state_dict().items() if not k.startswith("adapter.")}
+        theirs = teacher.encoder.state_dict()
+        if trunk.keys() != theirs.keys() or any(not torch.equal(v, theirs[k]) for k, v in trunk.items()):
+            raise ValueError(f"--init {cfg.init}: its adapter sits in front of another encoder than {cfg.checkpoint}'s")
+    return encoder
+
+
 def distill(cfg: BlurDistillConfig) -> Path:
     """Fine-tune the teacher's encoder for cfg.minutes and write the world model with it to cfg.out/model.pt."""
     torch.set_num_threads(cfg.threads)
@@ -238,15 +281,18 @@ def distill(cfg: BlurDistillConfig) -> Path:
     train, val = FrameWindows(cfg.data, cfg.episodes, env), FrameWindows([cfg.val], cfg.val_episodes, env)
     teacher.requires_grad_(False)
     model_cfg = teacher.cfg
+    start_from = _start_from(cfg, teacher) if cfg.init else None
     if cfg.adapter:  # the teacher's frozen encoder behind a new adapter, which alone learns
         model_cfg = dataclasses.replace(teacher.cfg, appearance_adapter=cfg.adapter)
         student = KeypointEncoder(model_cfg)
         student.load_state_dict(teacher.encoder.state_dict(), strict=False)  # all but the new adapter
+        if start_from is not None:
+            student.adapter.load_state_dict(start_from.adapter.state_dict())
         student.train().requires_grad_(False)
         student.adapter.requires_grad_(True)
         trained = list(student.adapter.parameters())
     else:
-        student = copy.deepcopy(teacher.encoder).train().requires_grad_(True)
+        student = copy.deepcopy(start_from or teacher.encoder).train().requires_grad_(True)
         trained = list(student.parameters())
     opt = torch.optim.Adam(trained, lr=cfg.lr)
     before = validate(student.eval(), teacher, val, cfg)
@@ -262,11 +308,13 @@ def distill(cfg: BlurDistillConfig) -> Path:
             group["lr"] = cfg.lr * min(1.0, (step + 1) / WARMUP) * 0.5 * (1 + math.cos(math.pi * progress))
         if cfg.adapter:
             x, _, own = train.sample(rng, cfg.batch, cfg.max_window, cfg.sharp_fraction,
-                                     look_fraction=cfg.look_fraction, with_own=True)
+                                     look_fraction=cfg.look_fraction, with_own=True,
+                                     future_goal_fraction=cfg.future_goal_fraction)
             loss = adapter_loss(student, teacher, x, own, cfg.pixel_weight)
         else:
             x, centres = train.sample(rng, cfg.batch, cfg.max_window, cfg.sharp_fraction,
-                                      look_fraction=cfg.look_fraction)
+                                      look_fraction=cfg.look_fraction,
+                                      future_goal_fraction=cfg.future_goal_fraction)
             loss = distill_loss(student, teacher, x, train.obs[centres])
         opt.zero_grad()
         loss.backward()
