@@ -89,8 +89,9 @@ def main() -> None:
             out["bank"][feature][name] = {"mean": float(np.mean(values)), "median": float(np.median(values))}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=1) + "\n")
-    width = max(map(len, models))
-    print(f"{'latent MSE':44s}" + "".join(f"  {name[-width:]:>{width}s}" for name in models))
+    labels = [Path(name).parent.name if name.endswith(".pt") else name for name in models]  # RUN/model.pt: RUN
+    width = max(map(len, labels))
+    print(f"{'latent MSE':44s}" + "".join(f"  {label:>{width}s}" for label in labels))
     for name, e in out["looks"].items():
         print(f"{'look ' + name:44s}" + "".join(f"  {e[m]:>{width}.5f}" for m in models))
     for feature, e in out["bank"].items():
