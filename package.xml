@@ -2,7 +2,7 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>gvpwm_ros</name>
-  <version>0.7.0</version>
+  <version>0.8.0</version>
   <description>
     GVP-WM over ROS 2: sim_node, video_node and planner_node around the gvpwm_ros
     library (Push-T and Wall simulators, a world model, planners). The library is

@@ -139,7 +139,7 @@ def test_shipped_video_generator_matches_its_manifest_and_draws_the_scene(name):
 
 @pytest.mark.parametrize("name", SHIPPED_CAMERA_MODELS)
 def test_shipped_camera_model_reads_other_looks_as_the_own_one(name):
-    """The appearance-adapted model encodes fresh frames drawn in the validation look and a held-out one about where
+    """The appearance-adapted model encodes fresh frames drawn in the validation looks and a held-out one about where
     the shipped model encodes them in its own look (its manifest's figures), and keeps the own look, where the
     shipped model alone does not read the other looks."""
     from gvpwm_ros.envs.pusht import render_pusht
@@ -161,7 +161,8 @@ def test_shipped_camera_model_reads_other_looks_as_the_own_one(name):
             frames = np.stack([render_pusht(s, 64, look=LOOKS[look], goal_region=states[-1, 2:5]) for s in states])
             return float((model.encode_visual(torch.from_numpy(frames)) - target).pow(2).mean())
 
-        assert error(adapted, "default") < 5e-4  # measured 8e-5 on the validation episodes
-        assert error(adapted, "studio") < 3e-3  # 5e-4
-        assert error(adapted, "night") < 1e-2  # 2e-3
+        assert error(adapted, "default") < 5e-4  # measured 4e-5 on the validation episodes
+        assert error(adapted, "studio") < 2e-3  # 2e-4
+        assert error(adapted, "workshop") < 3e-2  # 6e-3: a filled goal region, still read worst
+        assert error(adapted, "night") < 1e-2
         assert error(own, "studio") > 1e-2  # 0.016: what the adapter is for
