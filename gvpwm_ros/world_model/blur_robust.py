@@ -230,7 +230,9 @@ def adapter_loss(student: KeypointEncoder, teacher: WorldModel, inputs: np.ndarr
 @torch.no_grad()
 def validate(student: torch.nn.Module, teacher: WorldModel, val: FrameWindows, cfg: BlurDistillConfig,
              with_teacher: bool = True) -> dict:
-    """Latent MSE to the teacher's sharp-frame latent per window size, for the student (and the teacher itself)."""
+    """Latent MSE to the teacher's sharp-frame latent per window size and validation look, for the student (and
+    the teacher itself). A look's goal region is drawn at the published goal or a random pose, the same in every
+    run, so the logs of runs compare; bench/look_latent_error.py places it as tasks do."""
     out = {}
     for k in cfg.windows:
         rng = np.random.default_rng(cfg.seed + 1000 + k)  # the same windows at every evaluation
