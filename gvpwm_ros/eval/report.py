@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from gvpwm_ros.envs.pusht_looks import LOOKS
 from gvpwm_ros.eval import compare
 from gvpwm_ros.eval.archive import ARCHIVE, fold
 from gvpwm_ros.eval.stats import wilson_interval
@@ -202,9 +203,6 @@ def render_report(rows: list[dict], split: str = "val", pooled: list[dict] | Non
     return "\n".join(out)
 
 
-LOOK_ORDER = ("default", "studio", "workshop", "lab", "night")  # gvpwm_ros/envs/pusht_looks.py
-
-
 def _look_groups(rows: list[dict]) -> dict[tuple, dict[str, dict]]:
     """(env, T, method, preset, source, tag) -> look -> row, for the configurations run in a look other than the
     own one (their own-look row included)."""
@@ -228,7 +226,7 @@ def _looks_table(rows: list[dict]) -> list[str]:
            "Success per camera look (gvpwm_ros/envs/pusht_looks.py; studio and workshop are the looks choices are made "
            "on, lab and night are held out of training and choices), the 95 % interval and, in brackets, the share of the own "
            "(default) look's success. A tag names the world model (docs/models.md); untagged is the shipped one.", ""]
-    looks = [look for look in LOOK_ORDER if look == "default" or any(look in g for g in groups.values())]
+    looks = [look for look in LOOKS if look == "default" or any(look in g for g in groups.values())]
     body = []
     for (env, horizon, method, preset, source, tag), by_look in sorted(groups.items(), key=lambda kv: str(kv[0])):
         own = by_look.get("default")
